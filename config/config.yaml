@@ -21,6 +21,7 @@ datasets:
     ground_truth:
       type: frame_aligned         # frame i is the same place in every traverse
       tolerance: 2                # +-2 frames count as a correct match (VPR-Bench convention)
+      align: index                # pair frame i with frame i (equal frame counts are checked)
     # pairs: default = every traverse (query) against the first one (reference)
 
 webcams:

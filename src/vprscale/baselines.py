@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from vprscale import seqslam as sq
-from vprscale.datasets import load_dataset
+from vprscale.datasets.index import load_index
 from vprscale.io import save_npy
 from vprscale.log import logger
 from vprscale.matches import Matches, match_descriptors, save_matches
@@ -31,16 +31,19 @@ def seqslam_conf(config: dict) -> dict:
 
 
 def preprocess_stage(
-    config: dict, dataset: str, traverse: str, output: str | Path, threads: int = 1
+    config: dict, index_file: str | Path, output: str | Path, threads: int = 1
 ) -> np.ndarray:
     """Downsample and patch-normalise every frame of one traverse; write ``(N, h, w)`` float32.
 
-    ``threads`` image decoders run in parallel (the rule's ``threads:``).
+    The frames are those of the traverse's index (``results/index/...json``), checked unchanged
+    since it was written. ``threads`` image decoders run in parallel (the rule's ``threads:``).
     """
-    ds = load_dataset(dataset, config["datasets"][dataset])
-    paths = ds.images(traverse)
+    index = load_index(index_file)
+    paths = index.verify()
     conf = seqslam_conf(config)
-    logger.info("preprocessing %d frames of %s/%s with %s", len(paths), dataset, traverse, conf)
+    logger.info(
+        "preprocessing %d frames of %s/%s with %s", len(paths), index.dataset, index.traverse, conf
+    )
     images = sq.preprocess_traverse(paths, conf, num_workers=threads)
     save_npy(output, images)
     return images

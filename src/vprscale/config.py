@@ -62,6 +62,41 @@ def _format(error: jsonschema.ValidationError) -> str:
     return f"config key {key!r}: {error.message}"
 
 
+def _retype(current: Any, as_strings: Any, typed: Any) -> Any:
+    """``typed`` where ``current`` is what Snakemake made of an override (``as_strings``)."""
+    if current == as_strings:
+        return typed
+    if isinstance(current, dict) and isinstance(as_strings, dict) and isinstance(typed, dict):
+        out = dict(current)
+        for key, value in typed.items():
+            if key in current and key in as_strings:
+                out[key] = _retype(current[key], as_strings[key], value)
+        return out
+    return current
+
+
+def reparse_config_overrides(config: dict[str, Any], config_args: list[str] | None) -> None:
+    """Give ``--config key=VALUE`` overrides their YAML types, in place.
+
+    Snakemake reads a nested ``--config`` value with YAML's BaseLoader, so
+    ``--config seqslam='{sequence_length: 20}'`` arrives as ``{'sequence_length': '20'}`` and the
+    schema refuses the string. Each override is parsed again with ``yaml.safe_load`` and put in
+    place of the values that came from it (a value the config file set and the override did not
+    touch is left alone). Scalars need nothing: Snakemake already tries int, float and bool.
+    """
+    for entry in config_args or []:
+        key, sep, value = str(entry).partition("=")
+        if not sep or key not in config:
+            continue
+        try:
+            as_strings = yaml.load(value, Loader=yaml.BaseLoader)
+            typed = yaml.safe_load(value)
+        except yaml.YAMLError:
+            continue
+        if isinstance(as_strings, dict | list):
+            config[key] = _retype(config[key], as_strings, typed)
+
+
 def load_schema(path: str | Path = DEFAULT_SCHEMA) -> dict:
     with open(path) as fh:
         return yaml.safe_load(fh)
@@ -141,6 +176,10 @@ def _check_dataset(name: str, dconf: dict) -> None:
     if needed[kind] not in gt:
         raise ConfigError(
             f"config key {key}.ground_truth.{needed[kind]} is required for type {kind}"
+        )
+    if "align" in gt and kind != "frame_aligned":
+        raise ConfigError(
+            f"config key {key}.ground_truth.align applies to type frame_aligned only, not {kind}"
         )
     if kind == "positions":
         for trav in {t for pair in pairs for t in pair}:

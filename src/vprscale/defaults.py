@@ -23,3 +23,25 @@ def merge_defaults(defaults: Mapping[str, Any], conf: Mapping[str, Any] | None, 
     merged = copy.deepcopy(dict(defaults))
     merged.update(copy.deepcopy(conf))
     return merged
+
+
+def as_int(value: Any, key: str, minimum: int | None = None) -> int:
+    """``value`` as an int: an int, or a float with no fractional part; never a bool or a string.
+
+    Raises ``ValueError`` naming ``key`` (so ``n_frames: 12.9`` or ``seed: true`` is refused
+    rather than truncated to 12 or taken as 1).
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{key} must be an integer, got {value!r}")
+    if isinstance(value, float) and not value.is_integer():
+        raise ValueError(f"{key} must be an integer, got {value!r}")
+    if minimum is not None and value < minimum:
+        raise ValueError(f"{key} must be at least {minimum}, got {value!r}")
+    return int(value)
+
+
+def as_float(value: Any, key: str) -> float:
+    """``value`` as a float: an int or a float, never a bool or a string; raises naming ``key``."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ValueError(f"{key} must be a number, got {value!r}")
+    return float(value)

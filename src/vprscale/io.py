@@ -90,3 +90,28 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
         raise ValueError(f"cannot encode image for {path}")
     with atomic_path(path) as tmp:
         buf.tofile(tmp)
+
+
+def clear_generated(out_dir: str | os.PathLike, folders: list[str], listed_key: str) -> None:
+    """Before a generator writes into ``out_dir``: remove its old output so nothing stale stays.
+
+    Removes ``manifest.json`` first (so an interrupted regeneration is never taken as complete),
+    then the sub-folders in ``folders`` (those about to be written) and those that the old
+    manifest listed under ``listed_key`` (traverses, cameras). Anything else in ``out_dir`` is
+    left alone: only what a generator wrote is deleted.
+    """
+    import shutil
+
+    out_dir = Path(out_dir)
+    manifest = out_dir / "manifest.json"
+    old: list[str] = []
+    if manifest.is_file():
+        try:
+            old = list(json.loads(manifest.read_text()).get(listed_key, {}))
+        except (ValueError, AttributeError):
+            old = []
+        manifest.unlink()
+    for name in dict.fromkeys([*folders, *old]):
+        target = out_dir / name
+        if name and "/" not in name and not name.startswith(".") and target.is_dir():
+            shutil.rmtree(target)

@@ -3,7 +3,7 @@
 
 rule seqslam_preprocess:
     input:
-        dataset_manifest,
+        index="results/index/{dataset}/{traverse}.json",
     output:
         "results/baselines/{dataset}/{traverse}/seqslam_input.npy",
     log:
@@ -12,7 +12,6 @@ rule seqslam_preprocess:
         "results/benchmarks/seqslam_preprocess/{dataset}/{traverse}.tsv"
     threads: 2
     params:
-        dataset=dataset_params,
         conf=preprocess_params,
     script:
         "../scripts/seqslam_preprocess.py"

@@ -18,7 +18,11 @@ except ImportError:
         "-e .` in your own environment"
     ) from None
 
-from vprscale.config import ConfigError, validate_config  # noqa: E402
+from vprscale.config import (
+    ConfigError,
+    reparse_config_overrides,
+    validate_config,
+)  # noqa: E402
 from vprscale.datasets import (
     dataset_pairs,
     dataset_root,
@@ -27,8 +31,14 @@ from vprscale.datasets import (
 )  # noqa: E402
 from vprscale.datasets.loader import ground_truth_conf  # noqa: E402
 
+from vprscale.datasets.tracking import check_inputs  # noqa: E402
+
+# --config values arrive as strings from Snakemake's parser: give them their YAML types, then
+# validate (schema + semantics) and check every local input, all before the first job.
+reparse_config_overrides(config, workflow.config_settings.config_args)
 try:
     validate_config(config, Path(workflow.basedir) / "schemas" / "config.schema.yaml")
+    INPUTS = check_inputs(config)
 except ConfigError as err:
     raise WorkflowError(str(err)) from None
 
@@ -91,6 +101,19 @@ def dataset_manifest(wildcards):
     return str(dataset_root(name, DATASETS[name]) / "manifest.json")
 
 
+def ground_truth_inputs(wildcards):
+    """The pair's two indexes, and its ground-truth files (root: folders) or the manifest."""
+    w = wildcards
+    inputs = {
+        "reference": f"results/index/{w.dataset}/{w.reference}.json",
+        "query": f"results/index/{w.dataset}/{w.query}.json",
+    }
+    files = INPUTS.pair_files(w.dataset, w.reference, w.query)
+    if files:
+        inputs["files"] = files
+    return inputs
+
+
 def sad_inputs(wildcards):
     base = f"results/baselines/{wildcards.dataset}"
     if config["matching"]["mode"] == "topk":
@@ -107,6 +130,22 @@ def sad_inputs(wildcards):
 def dataset_params(wildcards):
     d = DATASETS[wildcards.dataset]
     return {"kind": d["kind"], "root": d["root"], "traverses": d.get("traverses")}
+
+
+def traverse_params(wildcards):
+    """What a traverse's image list depends on: where it lies and which files are frames."""
+    d = DATASETS[wildcards.dataset]
+    t = traverse_specs(d)[wildcards.traverse]
+    return {"kind": d["kind"], "root": d["root"], "path": t.path, "pattern": t.pattern}
+
+
+def traverse_fingerprint(wildcards):
+    return INPUTS.traverse_fingerprint(wildcards.dataset, wildcards.traverse)
+
+
+def ground_truth_fingerprint(wildcards):
+    w = wildcards
+    return INPUTS.pair_fingerprint(w.dataset, w.reference, w.query)
 
 
 def preprocess_params(wildcards):
@@ -128,6 +167,7 @@ def gt_params(wildcards):
 
 # ---- targets -----------------------------------------------------------------------------------
 def dataset_targets():
+    """Datasets on disk, every used traverse's index and every pair's ground truth."""
     out = [
         str(dataset_root(n, DATASETS[n]) / "manifest.json")
         for n in _generated() + _downloaded()
@@ -137,6 +177,9 @@ def dataset_targets():
         for n, w in WEBCAMS.items()
         if w["kind"] == "synthetic_webcams" and not w["root"]
     ]
+    traverses = dict.fromkeys((d, t) for d, ref, query in PAIRS for t in (ref, query))
+    out += [f"results/index/{d}/{t}.json" for d, t in traverses]
+    out += [f"results/groundtruth/{d}/{ref}/{query}.npz" for d, ref, query in PAIRS]
     return out
 
 
@@ -164,7 +207,10 @@ def pair_records(wildcards):
 
 
 def table_targets():
-    return ["results/tables/auc.csv"] + [f"results/tables/{d}.md" for d in DATASETS]
+    """auc.csv (all datasets' rows) and each dataset's table as CSV, Markdown and HTML."""
+    return ["results/tables/auc.csv"] + [
+        f"results/tables/{d}.{ext}" for d in DATASETS for ext in ("csv", "md", "html")
+    ]
 
 
 def figure_targets():
@@ -173,3 +219,135 @@ def figure_targets():
 
 def get_final_output():
     return table_targets() + figure_targets() + dataset_targets()
+
+
+# ---- tables and report -------------------------------------------------------------------------
+import shlex  # noqa: E402
+
+import yaml  # noqa: E402
+
+from vprscale.io import save_text  # noqa: E402
+
+TABLES = Path("results/tables")
+MERGED_TABLE = TABLES / "auc.csv"
+# written on success; read only by check_report_inputs (for its message)
+LAST_RUN = Path("results/.last_run.yaml")
+
+if MERGED_TABLE.stem in DATASETS:
+    raise WorkflowError(
+        f"dataset name {MERGED_TABLE.stem!r} is reserved: {MERGED_TABLE} is the merged table of "
+        "all datasets (results/tables/{dataset}.csv is one dataset's); rename the dataset"
+    )
+
+
+def dataset_records(wildcards):
+    """The evaluation records of one dataset's table: its pairs x the config's methods."""
+    return [
+        f"results/evaluation/{d}/{ref}/{query}/{m}.json"
+        for d, ref, query in PAIRS
+        if d == wildcards.dataset
+        for m in METHODS
+    ]
+
+
+def merged_tables():
+    """The dataset tables that auc.csv merges: this config's, then every other dataset table that
+    runs of other configs left in results/tables/ (sorted). All are declared inputs, so that a
+    new, updated or deleted dataset table reruns the merge.
+    """
+    own = [str(TABLES / f"{d}.csv") for d in DATASETS]
+    others = sorted(
+        str(p)
+        for p in TABLES.glob("*.csv")
+        if p.stem not in DATASETS and p != MERGED_TABLE and not p.name.startswith(".")
+    )
+    return own + others
+
+
+def _relative(path):
+    path, here = Path(path), Path.cwd()
+    return str(path.relative_to(here) if path.is_relative_to(here) else path)
+
+
+def _config_args():
+    """This run's config as command-line words: --configfile FILE... --config KEY=VALUE..."""
+    words = []
+    if workflow.overwrite_configfiles:
+        words += ["--configfile", *map(_relative, workflow.overwrite_configfiles)]
+    if workflow.config_settings.config_args:
+        words += ["--config", *map(str, workflow.config_settings.config_args)]
+    return words
+
+
+def record_last_run():
+    """Note the config of this successful run in results/.last_run.yaml. Nothing that a run
+    computes reads it: only check_report_inputs, to name the config in its message.
+    """
+    save_text(
+        LAST_RUN,
+        yaml.safe_dump(
+            {"args": _config_args(), "datasets": list(DATASETS)}, sort_keys=False
+        ),
+    )
+
+
+def _report_file():
+    """The FILE of `snakemake --report [FILE]`, or None when not making a report (or when
+    --report-after-run makes it after running). The Snakefile is not told: read sys.argv.
+    """
+    args = sys.argv[1:]
+    if "--report-after-run" in args:
+        return None
+    for i, arg in enumerate(args):
+        if arg.startswith("--report="):
+            return arg.partition("=")[2]
+        if arg == "--report":
+            following = args[i + 1] if i + 1 < len(args) else ""
+            return (
+                following
+                if following and not following.startswith("-")
+                else "report.html"
+            )
+    return None
+
+
+def check_report_inputs():
+    """Stop `snakemake --report` early, with a one-line message, when the report files of this
+    config do not exist (Snakemake builds the report from the DAG of the config it is given, and
+    a missing report file is an error): typically the results are of a run with another
+    --configfile, which the message names if results/.last_run.yaml recorded it.
+    """
+    report_file = _report_file()
+    if report_file is None:
+        return
+    missing = [f for f in table_targets() + figure_targets() if not Path(f).exists()]
+    if not missing:
+        return
+    what = (
+        f"snakemake --report: {len(missing)} report file(s) of this config are missing "
+        f"(e.g. {missing[0]})"
+    )
+    here = _config_args()
+    last = None
+    if LAST_RUN.is_file():
+        try:
+            last = yaml.safe_load(LAST_RUN.read_text())["args"]
+        except (OSError, yaml.YAMLError, KeyError, TypeError):
+            pass
+    if last is not None and last != here:
+        used = shlex.join(last) if last else "the default config (no --configfile)"
+        raise WorkflowError(
+            f"{what}; the last successful run used {used}: make its report with "
+            f"`snakemake --report {shlex.join([report_file, *last])}`, or run this config first"
+        )
+    raise WorkflowError(
+        f"{what}: pass the --configfile of the run whose report you want "
+        f"(`snakemake --report {report_file} --configfile <its config>`), or run this config first"
+    )
+
+
+check_report_inputs()
+
+
+onsuccess:
+    record_last_run()

@@ -92,9 +92,7 @@ definitions:
           resources/datasets/<name>.
         type: [string, "null"]
         default: null
-      generate:
-        description: Generator settings for synthetic_route (see vprscale.synthetic.routes).
-        type: object
+      generate: {$ref: "#/definitions/route_generator"}
       traverses:
         description: Override the registry's traverses; name -> {path, pattern, positions}.
         type: object
@@ -113,6 +111,14 @@ definitions:
         properties:
           type: {enum: [frame_aligned, positions, correspondence]}
           tolerance: {description: "frame_aligned: +-k frames count as the same place.", type: integer, minimum: 0}
+          align:
+            description: >
+              frame_aligned: how frames of two traverses are paired. index = frame i is frame i
+              (the traverses must have the same number of frames, else the run stops); name = the
+              frames with the same file name (without suffix) are the same place, the Nordland
+              convention (frames missing from one traverse have no match and are reported).
+              Default: the registry's (name for nordland, index otherwise).
+            enum: [index, name]
           soft_tolerance: {description: "frame_aligned: soft band, ignored in evaluation.", type: [integer, "null"], minimum: 0}
           threshold_m: {description: "positions: distance threshold in metres.", type: number, exclusiveMinimum: 0}
           soft_threshold_m: {description: "positions: soft threshold in metres.", type: [number, "null"], exclusiveMinimum: 0}
@@ -137,4 +143,56 @@ definitions:
         description: synthetic_webcams (generated offline) or amos (a local folder).
         enum: [synthetic_webcams, amos]
       root: {description: Existing local folder (required for amos)., type: [string, "null"], default: null}
-      generate: {description: Generator settings for synthetic_webcams (see vprscale.synthetic.webcams)., type: object}
+      generate: {$ref: "#/definitions/webcam_generator"}
+  image_size:
+    description: Width and height in pixels, each at least 16.
+    type: array
+    items: {type: integer, minimum: 16}
+    minItems: 2
+    maxItems: 2
+  route_generator:
+    description: >
+      Generator settings for synthetic_route (vprscale.synthetic.routes.DEFAULT_ROUTE_CONF);
+      a key left out takes that default.
+    type: object
+    additionalProperties: false
+    properties:
+      seed: {description: Random seed (same seed = byte-identical images)., type: integer, minimum: 0, default: 0}
+      n_frames: {description: Frames per traverse., type: integer, minimum: 1, default: 150}
+      frame_spacing_m: {description: Metres travelled between frames., type: number, exclusiveMinimum: 0, default: 3.0}
+      image_size: {$ref: "#/definitions/image_size", default: [256, 192]}
+      traverses:
+        description: >
+          Traverse name -> rendering condition and sideways camera offset; replaces the default
+          set (day, day_repeat, dusk, night, winter, fog, day_shifted) as a whole. The first
+          traverse is the default reference.
+        type: object
+        minProperties: 1
+        propertyNames: {pattern: "^[A-Za-z0-9_-]+$"}
+        additionalProperties:
+          type: object
+          additionalProperties: false
+          required: [condition]
+          properties:
+            condition: {description: Rendering condition., enum: [day, dusk, night, winter, fog, rain]}
+            lateral_offset_m: {description: Sideways camera shift in metres (positive = right)., type: number, default: 0.0}
+  webcam_generator:
+    description: >
+      Generator settings for synthetic_webcams (vprscale.synthetic.webcams.DEFAULT_WEBCAM_CONF);
+      a key left out takes that default.
+    type: object
+    additionalProperties: false
+    properties:
+      seed: {description: Random seed., type: integer, minimum: 0, default: 0}
+      n_cameras: {description: Cameras (one camera = one place = one class)., type: integer, minimum: 1, default: 16}
+      images_per_camera: {description: Images per camera., type: integer, minimum: 1, default: 40}
+      image_size: {$ref: "#/definitions/image_size", default: [256, 192]}
+      months:
+        description: Capture months, YYYY-MM (SPED used February and August 2014).
+        type: array
+        minItems: 1
+        items: {type: string, pattern: "^[0-9]{4}-(0[1-9]|1[0-2])$"}
+        default: ["2014-02", "2014-08"]
+      black_fraction: {description: Share of pitch-black frames (for curation to remove)., type: number, minimum: 0, maximum: 1, default: 0.05}
+      corrupt_fraction: {description: Share of truncated or garbage files., type: number, minimum: 0, maximum: 1, default: 0.04}
+      jpeg_quality: {description: JPEG quality of the written images., type: integer, minimum: 1, maximum: 100, default: 90}

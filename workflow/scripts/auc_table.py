@@ -1,10 +1,7 @@
-"""Collect evaluation records into the AUC tables (vprscale.evaluate.aggregate_stage)."""
+"""Merge the dataset tables into results/tables/auc.csv (vprscale.tables.merge_tables)."""
 
-from pathlib import Path
-
-from vprscale.evaluate import aggregate_stage
 from vprscale.log import run_logged
+from vprscale.tables import merge_tables
 
 sm = snakemake  # noqa: F821
-markdown_dir = Path(sm.output.table).parent
-run_logged(sm.log[0], aggregate_stage, list(sm.input), sm.output.table, markdown_dir)
+run_logged(sm.log[0], merge_tables, list(sm.input), sm.output[0])

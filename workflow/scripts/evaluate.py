@@ -14,5 +14,6 @@ run_logged(
     w.query,
     w.method,
     sm.input.matches,
+    sm.input.ground_truth,
     sm.output[0],
 )

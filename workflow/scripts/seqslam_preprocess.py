@@ -4,5 +4,4 @@ from vprscale.baselines import preprocess_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821
-w = sm.wildcards
-run_logged(sm.log[0], preprocess_stage, sm.config, w.dataset, w.traverse, sm.output[0], sm.threads)
+run_logged(sm.log[0], preprocess_stage, sm.config, sm.input.index, sm.output[0], sm.threads)

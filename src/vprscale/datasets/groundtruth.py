@@ -19,6 +19,7 @@ Three kinds of ground truth are supported:
 from __future__ import annotations
 
 import csv
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -98,6 +99,101 @@ def frame_aligned(
         f" (soft +-{soft_tolerance})" if soft_tolerance is not None else ""
     )
     return GroundTruth(hard=hard, soft=soft, description=desc)
+
+
+@dataclass(frozen=True)
+class NameAlignment:
+    """Frame-aligned ground truth by file name, and what the alignment found."""
+
+    ground_truth: GroundTruth
+    n_aligned: int  # query frames whose name occurs in the reference traverse
+    missing_in_reference: list[str]  # query names without a reference frame of that name
+    n_reference_unmatched: int  # reference frames whose name no query has
+
+
+def frame_aligned_by_name(
+    query_names: list[str],
+    reference_names: list[str],
+    tolerance: int,
+    soft_tolerance: int | None = None,
+) -> NameAlignment:
+    """Query frame ``q`` is the place of the reference frame with the same name (Nordland).
+
+    With ``r0`` the reference frame named like query ``q``, the hard matches of ``q`` are the
+    references ``r`` with ``|r - r0| <= tolerance`` (soft: ``soft_tolerance``), counted in the
+    reference traverse's frame order. A query whose name is not in the reference traverse has no
+    match. Names must be unique within each traverse.
+    """
+    for what, names in (("query", query_names), ("reference", reference_names)):
+        if len(set(names)) != len(names):
+            dup = next(n for i, n in enumerate(names) if n in names[:i])
+            raise ValueError(f"{what} traverse has two frames named {dup!r}: names must be unique")
+    position = {n: i for i, n in enumerate(reference_names)}
+    anchor = np.array([position.get(n, -1) for n in query_names], dtype=np.int64)
+    n_q, n_r = len(query_names), len(reference_names)
+
+    def build(k: int) -> sp.csr_array:
+        if k < 0:
+            raise ValueError(f"frame tolerance must be >= 0, got {k}")
+        rows, cols = [], []
+        valid = np.flatnonzero(anchor >= 0)
+        for offset in range(-k, k + 1):
+            c = anchor[valid] + offset
+            ok = (c >= 0) & (c < n_r)
+            rows.append(valid[ok])
+            cols.append(c[ok])
+        return _bool_csr(np.concatenate(rows), np.concatenate(cols), (n_q, n_r))
+
+    hard, soft = _hard_and_soft(build, tolerance, soft_tolerance, "tolerance", "soft_tolerance")
+    n_aligned = int((anchor >= 0).sum())
+    desc = f"frame-aligned by file name ({n_aligned}/{n_q} query names found), +-{tolerance} frames"
+    if soft_tolerance is not None:
+        desc += f" (soft +-{soft_tolerance})"
+    matched = set(query_names)
+    return NameAlignment(
+        ground_truth=GroundTruth(hard=hard, soft=soft, description=desc),
+        n_aligned=n_aligned,
+        missing_in_reference=[n for n, a in zip(query_names, anchor, strict=True) if a < 0],
+        n_reference_unmatched=sum(1 for n in reference_names if n not in matched),
+    )
+
+
+def save_ground_truth(path: str | Path, truth: GroundTruth, meta: dict | None = None) -> None:
+    """Write hard (and soft) ground truth as CSR arrays in an ``.npz``, atomically."""
+    from vprscale.io import save_npz
+
+    arrays = {
+        "shape": np.array(truth.shape, dtype=np.int64),
+        "hard_indptr": truth.hard.indptr,
+        "hard_indices": truth.hard.indices,
+        "description": np.array(truth.description),
+        "meta": np.array(json.dumps(meta or {})),
+    }
+    if truth.soft is not None:
+        arrays["soft_indptr"] = truth.soft.indptr
+        arrays["soft_indices"] = truth.soft.indices
+    save_npz(path, **arrays)
+
+
+def load_ground_truth(path: str | Path) -> tuple[GroundTruth, dict]:
+    """Read ground truth written by :func:`save_ground_truth`; returns it and its meta dict."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"ground-truth file not found: {path}")
+    with np.load(path) as data:
+        if not {"shape", "hard_indptr", "hard_indices"} <= set(data.files):
+            raise ValueError(f"{path}: not a ground-truth file written by save_ground_truth")
+        shape = tuple(int(v) for v in data["shape"])
+
+        def csr(prefix: str) -> sp.csr_array:
+            indices, indptr = data[f"{prefix}_indices"], data[f"{prefix}_indptr"]
+            ones = np.ones(len(indices), dtype=bool)
+            return sp.csr_array((ones, indices, indptr), shape=shape)
+
+        soft = csr("soft") if "soft_indptr" in data.files else None
+        truth = GroundTruth(csr("hard"), soft, str(data["description"]))
+        meta = json.loads(str(data["meta"])) if "meta" in data.files else {}
+    return truth, meta
 
 
 def _within(q_xy: np.ndarray, r_xy: np.ndarray, radius: float) -> sp.csr_array:
@@ -212,8 +308,17 @@ def read_positions(path: str | Path) -> np.ndarray:
             raise ValueError(
                 f"{path}: expected columns x_m,y_m (or easting,northing), got {sorted(fields)}"
             )
-        try:
-            xy = [(float(row[xk]), float(row[yk])) for row in reader]
-        except ValueError as err:
-            raise ValueError(f"{path}: non-numeric position ({err})") from None
+        xy = []
+        for line, row in enumerate(reader, start=2):
+            try:
+                x, y = float(row[xk]), float(row[yk])
+            except (TypeError, ValueError):
+                raise ValueError(
+                    f"{path}:{line}: {xk},{yk} must be numbers, got {row[xk]!r},{row[yk]!r}"
+                ) from None
+            if not (np.isfinite(x) and np.isfinite(y)):
+                raise ValueError(
+                    f"{path}:{line}: {xk},{yk} must be finite numbers, got {row[xk]!r},{row[yk]!r}"
+                )
+            xy.append((x, y))
     return np.array(xy, dtype=np.float64).reshape(-1, 2)

@@ -2,21 +2,15 @@
 
 from __future__ import annotations
 
-import re
+import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from . import groundtruth as gt
+from .index import IMAGE_SUFFIXES, TraverseIndex, list_images, natural_key  # noqa: F401
 from .registry import DatasetSpec, TraverseSpec, dataset_spec
-
-IMAGE_SUFFIXES = {".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".pgm", ".tif", ".tiff", ".webp"}
-
-
-def natural_key(path: Path) -> list:
-    """Sort key that orders ``Image2`` before ``Image10``."""
-    return [int(t) if t.isdigit() else t.lower() for t in re.split(r"(\d+)", path.name)]
 
 
 def traverse_specs(dconf: dict) -> dict[str, TraverseSpec]:
@@ -62,6 +56,10 @@ def ground_truth_conf(dconf: dict) -> dict:
     return merged
 
 
+class DataError(ValueError):
+    """The data on disk does not fit the config (counts, alignment, ground truth); names the key."""
+
+
 @dataclass
 class Dataset:
     """A set of named traverses (ordered image lists) and ground truth between them."""
@@ -81,65 +79,161 @@ class Dataset:
                 f"{', '.join(self.traverses)}"
             ) from None
 
-    def images(self, traverse: str) -> list[Path]:
-        """Image files of ``traverse`` in natural sort order; raises if there are none."""
+    def _manifest_images(self, traverse: str) -> list[str] | None:
+        """The generator's image list of ``traverse`` (``manifest.json``), or None."""
+        path = self.root / "manifest.json"
+        if not path.is_file():
+            return None
+        try:
+            manifest = json.loads(path.read_text())
+        except ValueError as err:
+            raise ValueError(f"{path}: not valid JSON ({err})") from None
+        entry = manifest.get("traverses", {}).get(traverse) if isinstance(manifest, dict) else None
+        if not isinstance(entry, dict) or "images" not in entry:
+            return None
+        return list(entry["images"])
+
+    def index(self, traverse: str) -> TraverseIndex:
+        """The frames of ``traverse``: the manifest's list, or the folder's images in natural order.
+
+        See :mod:`vprscale.datasets.index` for what counts as an image. Raises naming the config
+        key when the folder does not exist or holds no images, or when a manifest lists a file
+        that is missing.
+        """
         t = self._traverse(traverse)
+        listed = self._manifest_images(traverse)
+        if listed is not None:
+            paths = [self.root / rel for rel in listed]
+            missing = [p for p in paths if not p.is_file()]
+            if missing:
+                raise FileNotFoundError(
+                    f"dataset {self.name!r}: {self.root / 'manifest.json'} lists {len(missing)} "
+                    f"frame(s) of traverse {traverse!r} that are missing, e.g. {missing[0]} "
+                    f"(regenerate the dataset: delete {self.root / 'manifest.json'})"
+                )
+            if not paths:
+                raise FileNotFoundError(
+                    f"dataset {self.name!r}: {self.root / 'manifest.json'} lists no frames of "
+                    f"traverse {traverse!r}"
+                )
+            return TraverseIndex.from_paths(self.name, traverse, self.root, paths, "manifest")
         folder = self.root / t.path
+        key = f"datasets.{self.name}"
         if not folder.is_dir():
             raise FileNotFoundError(
-                f"dataset {self.name!r}: traverse folder {folder} does not exist (set "
-                f"datasets.{self.name}.root to the dataset folder, or datasets.{self.name}."
-                f"traverses.{traverse}.path)"
+                f"dataset {self.name!r}: traverse folder {folder} does not exist (set {key}.root "
+                f"to the dataset folder, or {key}.traverses.{traverse}.path to the folder of "
+                f"traverse {traverse!r} under the root)"
             )
-        files = [
-            p for p in folder.glob(t.pattern) if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES
-        ]
-        if not files:
+        paths = list_images(folder, t.pattern)
+        if not paths:
             raise FileNotFoundError(
-                f"dataset {self.name!r}: no images matching {t.pattern!r} in {folder}"
+                f"dataset {self.name!r}: no images matching {t.pattern!r} in {folder} (config "
+                f"key {key}.traverses.{traverse}.pattern)"
             )
-        return sorted(files, key=natural_key)
+        return TraverseIndex.from_paths(self.name, traverse, self.root, paths, "listing")
 
-    def positions(self, traverse: str) -> np.ndarray:
-        """``(n_frames, 2)`` positions in metres of ``traverse`` (needs a positions CSV)."""
+    def images(self, traverse: str) -> list[Path]:
+        """Image files of ``traverse`` in frame order (see :meth:`index`)."""
+        return self.index(traverse).paths()
+
+    def positions_file(self, traverse: str) -> Path | None:
         t = self._traverse(traverse)
-        if t.positions is None:
+        return None if t.positions is None else self.root / t.positions
+
+    def positions(self, traverse: str, n_images: int | None = None) -> np.ndarray:
+        """``(n_frames, 2)`` positions in metres of ``traverse`` (needs a positions CSV)."""
+        path = self.positions_file(traverse)
+        if path is None:
             raise ValueError(
                 f"dataset {self.name!r}: traverse {traverse!r} has no positions file (set "
                 f"datasets.{self.name}.traverses.{traverse}.positions)"
             )
-        xy = gt.read_positions(self.root / t.positions)
-        n = len(self.images(traverse))
+        xy = gt.read_positions(path)
+        n = len(self.index(traverse)) if n_images is None else n_images
         if len(xy) != n:
-            raise ValueError(
-                f"{self.root / t.positions}: {len(xy)} positions but {n} images in traverse "
-                f"{traverse!r}"
+            raise DataError(
+                f"{path}: {len(xy)} positions but {n} images in traverse {traverse!r} of dataset "
+                f"{self.name!r} (one row per frame, in frame order)"
             )
         return xy
 
-    def ground_truth(self, reference: str, query: str) -> gt.GroundTruth:
-        """Ground truth shaped ``(n_query_frames, n_reference_frames)``."""
+    def correspondence_file(self, reference: str, query: str) -> Path:
+        path = Path(self.gt_conf["file"].format(reference=reference, query=query))
+        return path if path.is_absolute() else self.root / path
+
+    def ground_truth_files(self, reference: str, query: str) -> list[Path]:
+        """The files the ground truth of a pair is read from (correspondences or positions)."""
+        kind = self.gt_conf.get("type")
+        if kind == "correspondence":
+            return [self.correspondence_file(reference, query)]
+        if kind == "positions":
+            return [p for t in (reference, query) if (p := self.positions_file(t)) is not None]
+        return []
+
+    def ground_truth(
+        self,
+        reference: str,
+        query: str,
+        reference_index: TraverseIndex | None = None,
+        query_index: TraverseIndex | None = None,
+    ) -> gt.GroundTruth:
+        """Ground truth shaped ``(n_query_frames, n_reference_frames)``, checked.
+
+        The frames are those of the indexes given (default: :meth:`index`). Raises
+        :class:`DataError` naming the pair when frame-aligned traverses differ in length
+        (``align: index``) or share no file name (``align: name``), and when no query has a
+        true match at all.
+        """
+        ref_idx = reference_index if reference_index is not None else self.index(reference)
+        q_idx = query_index if query_index is not None else self.index(query)
         conf = self.gt_conf
         kind = conf.get("type")
-        n_q, n_r = len(self.images(query)), len(self.images(reference))
+        n_q, n_r = len(q_idx), len(ref_idx)
+        pair = f"dataset {self.name!r}, reference {reference!r} -> query {query!r}"
+        key = f"datasets.{self.name}.ground_truth"
         if kind == "frame_aligned":
-            return gt.frame_aligned(n_q, n_r, int(conf["tolerance"]), conf.get("soft_tolerance"))
-        if kind == "positions":
-            return gt.from_positions(
-                self.positions(query),
-                self.positions(reference),
+            tol, soft = int(conf["tolerance"]), conf.get("soft_tolerance")
+            align = conf.get("align", "index")
+            if align == "name":
+                result = gt.frame_aligned_by_name(q_idx.names(), ref_idx.names(), tol, soft)
+                if result.n_aligned == 0:
+                    raise DataError(
+                        f"{pair}: aligning frames by file name, no query file name occurs in the "
+                        f"reference traverse (e.g. query {q_idx.images[0]!r}, reference "
+                        f"{ref_idx.images[0]!r}); check {key}.align"
+                    )
+                truth = result.ground_truth
+            elif align == "index":
+                if n_q != n_r:
+                    raise DataError(
+                        f"{pair}: frame-aligned ground truth (frame i = frame i) needs traverses "
+                        f"of equal length, but reference {reference!r} has {n_r} frames and "
+                        f"query {query!r} has {n_q}; restore the missing frames, or set "
+                        f"{key}.align: name to align frames by file name"
+                    )
+                truth = gt.frame_aligned(n_q, n_r, tol, soft)
+            else:
+                raise DataError(f"{key}.align must be 'index' or 'name', got {align!r}")
+        elif kind == "positions":
+            truth = gt.from_positions(
+                self.positions(query, n_q),
+                self.positions(reference, n_r),
                 float(conf["threshold_m"]),
                 conf.get("soft_threshold_m"),
             )
-        if kind == "correspondence":
-            path = Path(conf["file"].format(reference=reference, query=query))
-            return gt.read_correspondences(
-                path if path.is_absolute() else self.root / path, n_q, n_r
+        elif kind == "correspondence":
+            truth = gt.read_correspondences(self.correspondence_file(reference, query), n_q, n_r)
+        else:
+            raise ValueError(
+                f"{key}.type must be frame_aligned, positions or correspondence, got {kind!r}"
             )
-        raise ValueError(
-            f"datasets.{self.name}.ground_truth.type must be frame_aligned, positions or "
-            f"correspondence, got {kind!r}"
-        )
+        if not truth.has_match().any():
+            raise DataError(
+                f"{pair}: no query has a true match under the ground truth ({truth.description}, "
+                f"{n_q} queries x {n_r} references); every metric would be 0. Check {key}"
+            )
+        return truth
 
 
 def dataset_root(name: str, dconf: dict, resources: str | Path = "resources") -> Path:

@@ -85,15 +85,17 @@ DATASETS: dict[str, DatasetSpec] = {
         "seasons; frames are synchronised across seasons.",
         condition="seasonal change (summer vs winter)",
         traverses={s: TraverseSpec(s, "*.png") for s in ("spring", "summer", "fall", "winter")},
-        ground_truth={"type": "frame_aligned", "tolerance": 2},
+        ground_truth={"type": "frame_aligned", "tolerance": 2, "align": "name"},
         pairs=(("summer", "winter"),),
         frames_in_paper=1900,
         homepage="https://nrkbeta.no/2013/01/15/nordlandsbanen-minute-by-minute-season-by-season/",
         manual="frames extracted from NRK's four season videos (CC BY 3.0), one folder per season "
         "(spring/, summer/, fall/, winter/) with frame-synchronised, identically named PNGs, e.g. "
         "images-00010.png; the 64x32 thumbnails in shared/data/nordland_64x32 follow this layout",
-        notes="The paper uses a 1900-frame section per season. There is no single publisher "
-        "archive of extracted frames, so this dataset needs datasets.<name>.root.",
+        notes="Same file name = same place: frames are aligned by name (align: name), so a "
+        "frame missing from one season drops out instead of shifting the rest. The paper uses a "
+        "1900-frame section per season. There is no single publisher archive of extracted "
+        "frames, so this dataset needs datasets.<name>.root.",
     ),
     "st_lucia": DatasetSpec(
         kind="st_lucia",

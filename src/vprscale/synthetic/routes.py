@@ -9,8 +9,8 @@ from typing import Any
 
 import numpy as np
 
-from vprscale.defaults import merge_defaults
-from vprscale.io import atomic_path, save_json, write_image
+from vprscale.defaults import as_float, as_int, merge_defaults
+from vprscale.io import atomic_path, clear_generated, save_json, write_image
 from vprscale.log import logger
 from vprscale.synthetic.world import Camera, Renderer, Variation, World, get_condition
 
@@ -41,14 +41,10 @@ def resolve_route_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     any unknown key (top level or inside a traverse), an unknown condition or a bad value.
     """
     resolved = merge_defaults(DEFAULT_ROUTE_CONF, conf, "route benchmark")
-    resolved["seed"] = int(resolved["seed"])
-    if resolved["seed"] < 0:
-        raise ValueError(f"seed must be non-negative, got {resolved['seed']}")
-    resolved["n_frames"] = int(resolved["n_frames"])
-    resolved["frame_spacing_m"] = float(resolved["frame_spacing_m"])
+    resolved["seed"] = as_int(resolved["seed"], "seed", minimum=0)
+    resolved["n_frames"] = as_int(resolved["n_frames"], "n_frames", minimum=1)
+    resolved["frame_spacing_m"] = as_float(resolved["frame_spacing_m"], "frame_spacing_m")
     resolved["image_size"] = _image_size(resolved["image_size"])
-    if resolved["n_frames"] < 1:
-        raise ValueError(f"n_frames must be at least 1, got {resolved['n_frames']}")
     if resolved["frame_spacing_m"] <= 0:
         raise ValueError(f"frame_spacing_m must be positive, got {resolved['frame_spacing_m']}")
     traverses = resolved["traverses"]
@@ -63,7 +59,9 @@ def resolve_route_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
         if bad:
             raise ValueError(f"unknown key(s) in traverse {name!r}: {', '.join(bad)}")
         get_condition(spec["condition"])
-        spec["lateral_offset_m"] = float(spec.get("lateral_offset_m", 0.0))
+        spec["lateral_offset_m"] = as_float(
+            spec.get("lateral_offset_m", 0.0), f"traverses.{name}.lateral_offset_m"
+        )
     return resolved
 
 
@@ -71,7 +69,7 @@ def _image_size(value: Any) -> list[int]:
     """Validate an ``[width, height]`` pair of positive integers."""
     if not isinstance(value, list | tuple) or len(value) != 2:
         raise ValueError(f"image_size must be [width, height], got {value!r}")
-    width, height = int(value[0]), int(value[1])
+    width, height = as_int(value[0], "image_size[0]"), as_int(value[1], "image_size[1]")
     if width < 16 or height < 16:
         raise ValueError(f"image_size must be at least 16 x 16, got {value!r}")
     return [width, height]
@@ -106,11 +104,13 @@ def generate_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -
     ``frame_spacing_m``, ``image_size`` ``[width, height]`` and ``traverses``, a mapping of
     traverse name to ``{condition, lateral_offset_m}`` that replaces the default set.
 
-    Layout written under ``out_dir``::
+    The traverse folders (and the old manifest) are removed first, so frames of an earlier
+    configuration never stay behind. Layout written under ``out_dir``::
 
         {traverse}/{i:05d}.png      frame i, i = 0 .. n_frames - 1
         {traverse}/positions.csv    header index,x_m,y_m: camera position (m, world frame)
-        manifest.json               written last: kind "synthetic_route", seed, n_frames,
+        manifest.json               written last (the one list of the frames): kind
+                                    "synthetic_route", seed, n_frames,
                                     image_size, frame_spacing_m, and per traverse its condition,
                                     lateral_offset_m, n_frames and image paths (relative to
                                     out_dir, in frame order)
@@ -120,6 +120,7 @@ def generate_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -
     logger.info("synthetic route benchmark -> %s with config %s", out_dir, conf)
     seed, n_frames, spacing = conf["seed"], conf["n_frames"], conf["frame_spacing_m"]
     size = tuple(conf["image_size"])
+    clear_generated(out_dir, list(conf["traverses"]), "traverses")
     world = World.generate(seed, n_frames * spacing)
     step_s = spacing / VEHICLE_SPEED_MPS
     traverses: dict[str, Any] = {}

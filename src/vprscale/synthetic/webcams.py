@@ -13,8 +13,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from vprscale.defaults import merge_defaults
-from vprscale.io import atomic_path, save_json
+from vprscale.defaults import as_float, as_int, merge_defaults
+from vprscale.io import atomic_path, clear_generated, save_json
 from vprscale.log import logger
 from vprscale.synthetic.world import Camera, Renderer, Variation, World, get_condition
 
@@ -45,9 +45,9 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     """
     resolved = merge_defaults(DEFAULT_WEBCAM_CONF, conf, "webcam archive")
     for key in ("seed", "n_cameras", "images_per_camera", "jpeg_quality"):
-        resolved[key] = int(resolved[key])
+        resolved[key] = as_int(resolved[key], key)
     for key in ("black_fraction", "corrupt_fraction"):
-        resolved[key] = float(resolved[key])
+        resolved[key] = as_float(resolved[key], key)
         if not 0.0 <= resolved[key] <= 1.0:
             raise ValueError(f"{key} must lie in [0, 1], got {resolved[key]}")
     if resolved["black_fraction"] + resolved["corrupt_fraction"] > 1.0:
@@ -59,9 +59,9 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     if not 1 <= resolved["jpeg_quality"] <= 100:
         raise ValueError(f"jpeg_quality must lie in [1, 100], got {resolved['jpeg_quality']}")
     size = resolved["image_size"]
-    if not isinstance(size, list | tuple) or len(size) != 2 or min(int(v) for v in size) < 16:
+    if not isinstance(size, list | tuple) or len(size) != 2:
         raise ValueError(f"image_size must be [width, height], each at least 16, got {size!r}")
-    resolved["image_size"] = [int(size[0]), int(size[1])]
+    resolved["image_size"] = [as_int(v, "image_size", minimum=16) for v in size]
     months = resolved["months"]
     if not isinstance(months, list | tuple) or not months:
         raise ValueError("months must be a non-empty list of 'YYYY-MM' strings")
@@ -185,6 +185,7 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
     defects.update({int(i): "truncated" for i in picked[n_black : n_black + n_truncated]})
     defects.update({int(i): "garbage" for i in picked[n_black + n_truncated :]})
 
+    clear_generated(out_dir, [f"{i:08d}" for i in ids], "cameras")
     cameras: dict[str, list[dict[str, Any]]] = {}
     for k, numeric_id in enumerate(ids):
         camera_id = f"{numeric_id:08d}"

@@ -1,0 +1,85 @@
+"""Workflow stages of the data layer: index a traverse, build a pair's ground truth.
+
+    dataset folder or manifest -> results/index/{dataset}/{traverse}.json      (image list)
+    two indexes + ground-truth files -> results/groundtruth/{dataset}/{ref}/{query}.npz
+
+Every later stage reads its frames from the index and its ground truth from the ``.npz``, so the
+numbers of one run always come from one list of frames.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from vprscale.log import logger
+
+from .groundtruth import frame_aligned_by_name, save_ground_truth
+from .index import TraverseIndex, load_index, save_index
+from .loader import load_dataset
+
+
+def index_stage(config: dict, dataset: str, traverse: str, output: str | Path) -> TraverseIndex:
+    """List the frames of one traverse (manifest or folder) into ``output``."""
+    ds = load_dataset(dataset, config["datasets"][dataset])
+    index = ds.index(traverse)
+    logger.info(
+        "%s/%s: %d frames from the %s of %s (fingerprint %s)",
+        dataset,
+        traverse,
+        len(index),
+        "generator's manifest" if index.source == "manifest" else "folder listing",
+        ds.root,
+        index.fingerprint,
+    )
+    save_index(output, index)
+    return index
+
+
+def ground_truth_stage(
+    config: dict,
+    dataset: str,
+    reference: str,
+    query: str,
+    reference_index: str | Path,
+    query_index: str | Path,
+    output: str | Path,
+) -> None:
+    """Ground truth of one pair over the frames of its two indexes, checked, into ``output``."""
+    ds = load_dataset(dataset, config["datasets"][dataset])
+    ref_idx, q_idx = load_index(reference_index), load_index(query_index)
+    truth = ds.ground_truth(reference, query, ref_idx, q_idx)
+    meta = {
+        "dataset": dataset,
+        "reference": reference,
+        "query": query,
+        "reference_fingerprint": ref_idx.fingerprint,
+        "query_fingerprint": q_idx.fingerprint,
+        "conf": ds.gt_conf,
+        "files": [str(p) for p in ds.ground_truth_files(reference, query)],
+    }
+    if ds.gt_conf.get("type") == "frame_aligned" and ds.gt_conf.get("align") == "name":
+        names = frame_aligned_by_name(q_idx.names(), ref_idx.names(), 0)
+        meta["missing_in_reference"] = names.missing_in_reference
+        if names.missing_in_reference:
+            logger.warning(
+                "%s %s -> %s: %d query frame(s) have no reference frame of the same name and no "
+                "match: %s",
+                dataset,
+                reference,
+                query,
+                len(names.missing_in_reference),
+                ", ".join(names.missing_in_reference[:10])
+                + (" ..." if len(names.missing_in_reference) > 10 else ""),
+            )
+    n_match = int(truth.has_match().sum())
+    logger.info(
+        "%s %s -> %s: %s; %d queries x %d references, %d queries with a true match",
+        dataset,
+        reference,
+        query,
+        truth.description,
+        truth.shape[0],
+        truth.shape[1],
+        n_match,
+    )
+    save_ground_truth(output, truth, meta)

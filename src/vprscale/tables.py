@@ -1,0 +1,275 @@
+"""AUC tables: evaluation records -> one table per dataset -> ``results/tables/auc.csv``.
+
+Two steps, so that runs of different configs add up rather than overwrite each other:
+
+1. :func:`dataset_table_stage` writes ``results/tables/{dataset}.csv`` (and the same rows as
+   ``{dataset}.md`` and ``{dataset}.html``) from that dataset's evaluation records
+   (``results/evaluation/{dataset}/{reference}/{query}/{method}.json``).
+2. :func:`merge_tables` merges dataset tables into ``results/tables/auc.csv``. The workflow passes
+   every dataset table in ``results/tables/``: the current config's, and those that runs of other
+   configs left there.
+
+Each table has one row per key (dataset, reference, query, method, network, layer, encoder,
+weights); ``network``/``layer``/``encoder``/``weights`` are empty for methods without a network.
+The columns are :func:`table_columns`: the key, both AUC definitions, one ``recall_at_<K>`` column
+per K of ``evaluation.recall_ks`` (``recall_at_1`` always), ``recall_at_100p``, ``n_queries``,
+``n_queries_with_match`` and ``ground_truth``. In the merged table the K's are the union of the
+merged tables' K's, blank where a table lacks one. Both AUC definitions are reported (see
+:mod:`vprscale.metrics`):
+
+- ``auc``: recall over all queries that have a true match (SeqSLAM / VPR_Tutorial reading);
+- ``auc_vprbench``: scikit-learn's precision_recall_curve over best-match correctness (VPR-Bench).
+"""
+
+from __future__ import annotations
+
+import csv
+import html
+import json
+import re
+from collections.abc import Iterable
+from pathlib import Path
+
+from vprscale.io import atomic_path, save_text
+from vprscale.log import logger
+
+KEY = ["dataset", "reference", "query", "method", "network", "layer", "encoder", "weights"]
+LABELS = ["network", "layer", "encoder", "weights"]  # empty for methods without a network
+_HEAD = [*KEY, "auc", "auc_vprbench"]
+_TAIL = ["recall_at_100p", "n_queries", "n_queries_with_match", "ground_truth"]
+_RECALL_AT_K = re.compile(r"recall_at_(\d+)")
+
+AUC_CAPTION = (
+    "`auc`: area under the precision-recall curve of each query's best match, thresholded on its "
+    "score, with recall over all queries that have a true match (SeqSLAM / VPR_Tutorial reading). "
+    "`auc_vprbench`: scikit-learn's precision_recall_curve over best-match correctness "
+    "(VPR-Bench; recall is relative to the correct best matches, so it is usually much higher). "
+    "R@K: fraction of queries with a true match that have one among their K best references. "
+    "R@100P: recall at 100% precision."
+)
+WITH_MATCH_CAPTION = (
+    "`with match`: queries that have a true match (the denominator of `auc` and R@K); shown "
+    "because it differs from `queries` in some rows."
+)
+
+
+def recall_column(k: int) -> str:
+    return f"recall_at_{k}"
+
+
+def table_columns(recall_ks: Iterable[int]) -> list[str]:
+    """The columns of a table with Recall@K for ``recall_ks`` (``recall_at_1`` always, sorted)."""
+    ks = sorted({1, *map(int, recall_ks)})
+    return _HEAD + [recall_column(k) for k in ks] + _TAIL
+
+
+def recall_ks_of(columns: Iterable[str]) -> list[int]:
+    """The K's of the ``recall_at_<K>`` columns among ``columns`` (not ``recall_at_100p``)."""
+    return sorted(int(m.group(1)) for c in columns if (m := _RECALL_AT_K.fullmatch(c)))
+
+
+def _fmt(value) -> str:
+    return f"{value:.4f}" if isinstance(value, float) else str(value)
+
+
+def _f3(value) -> str:
+    if isinstance(value, float):
+        return f"{value:.3f}"
+    return str(value) if value != "" else "-"
+
+
+def _key(row: dict) -> tuple[str, ...]:
+    return tuple(str(row[c]) for c in KEY)
+
+
+def _describe(key: tuple[str, ...]) -> str:
+    return ", ".join(f"{c}={v!r}" for c, v in zip(KEY, key, strict=True) if v != "")
+
+
+def _write_csv(path: str | Path, columns: list[str], rows: list[dict]) -> None:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns)
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({c: _fmt(row.get(c, "")) for c in columns})
+
+
+def dataset_rows(records: list[str | Path], dataset: str, recall_ks: Iterable[int]) -> list[dict]:
+    """Rows of one dataset's table from its evaluation records (JSON files), sorted by key.
+
+    Raises ``ValueError`` naming the file when a record belongs to another dataset, lacks a
+    requested ``recall_at_<K>``, or repeats another record's key. ``recall_at_1`` is always a
+    column; it is blank if ``recall_ks`` did not ask for it.
+    """
+    columns = table_columns(recall_ks)
+    required = {recall_column(int(k)) for k in recall_ks}
+    rows: list[dict] = []
+    seen: dict[tuple[str, ...], Path] = {}
+    for path in map(Path, records):
+        with open(path) as fh:
+            rec = json.load(fh)
+        if rec.get("dataset") != dataset:
+            raise ValueError(
+                f"{path}: evaluation record of dataset {rec.get('dataset')!r} in the table of "
+                f"{dataset!r}"
+            )
+        missing = sorted(required - set(rec))
+        if missing:
+            raise ValueError(
+                f"{path}: no {', '.join(missing)} (evaluation.recall_ks asks for it): rerun its "
+                "evaluation"
+            )
+        row = {c: rec.get(c, "") for c in columns}
+        row.update({c: rec.get(c) or "" for c in LABELS})
+        key = _key(row)
+        if key in seen:
+            raise ValueError(
+                f"{path}: a second record for {_describe(key)} (the first is {seen[key]})"
+            )
+        seen[key] = path
+        rows.append(row)
+    rows.sort(key=_key)
+    return rows
+
+
+def dataset_table_stage(
+    records: list[str | Path],
+    dataset: str,
+    recall_ks: Iterable[int],
+    table: str | Path,
+    markdown: str | Path,
+    html_page: str | Path,
+) -> list[dict]:
+    """Write one dataset's table as CSV, Markdown and HTML from its evaluation records."""
+    recall_ks = list(recall_ks)
+    rows = dataset_rows(records, dataset, recall_ks)
+    _write_csv(table, table_columns(recall_ks), rows)
+    save_text(markdown, markdown_table(dataset, rows, recall_ks))
+    save_text(html_page, html_table(dataset, rows, recall_ks))
+    logger.info("wrote %d rows of %s to %s (and .md, .html)", len(rows), dataset, table)
+    return rows
+
+
+def read_table(path: str | Path) -> tuple[list[str], list[dict]]:
+    """A dataset table CSV: its columns and rows (as strings); checks the key columns exist."""
+    path = Path(path)
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        columns = list(reader.fieldnames or [])
+        rows = []
+        for row in reader:
+            if None in row:
+                raise ValueError(f"{path}: line {reader.line_num} has more fields than the header")
+            rows.append({c: "" if v is None else v for c, v in row.items()})
+    missing = [c for c in KEY if c not in columns]
+    if missing:
+        raise ValueError(f"{path}: not a dataset table, no column(s) {', '.join(missing)}")
+    return columns, rows
+
+
+def merge_tables(tables: list[str | Path], output: str | Path) -> list[dict]:
+    """Merge dataset tables (``{dataset}.csv``) into one table, one row per key.
+
+    Each file's ``dataset`` column must equal its file name (``nordland.csv`` holds ``nordland``
+    rows only) and no key may appear twice; otherwise ``ValueError`` names the file. The columns
+    are :func:`table_columns` of the union of the tables' K's (blank where a table lacks one),
+    then any other columns of the inputs in the order first seen.
+    """
+    rows: list[dict] = []
+    seen: dict[tuple[str, ...], Path] = {}
+    ks: set[int] = set()
+    extra: list[str] = []
+    for path in map(Path, tables):
+        columns, table_rows = read_table(path)
+        ks.update(recall_ks_of(columns))
+        for row in table_rows:
+            if row["dataset"] != path.stem:
+                raise ValueError(
+                    f"{path}: a row of dataset {row['dataset']!r}, but a dataset table holds "
+                    f"only the dataset of its file name ({path.stem!r})"
+                )
+            key = _key(row)
+            if key in seen:
+                where = "earlier in it" if seen[key] == path else f"also in {seen[key]}"
+                raise ValueError(f"{path}: a second row for {_describe(key)} ({where})")
+            seen[key] = path
+            rows.append(row)
+        extra += [c for c in columns if c not in extra]
+    merged_columns = table_columns(ks)
+    merged_columns += [c for c in extra if c not in merged_columns]
+    rows.sort(key=_key)
+    _write_csv(output, merged_columns, rows)
+    logger.info("merged %d rows of %d table(s) into %s", len(rows), len(tables), output)
+    return rows
+
+
+# ---- Markdown and HTML renderings of one dataset's table ---------------------------------------
+def _display(dataset: str, rows: list[dict], recall_ks: Iterable[int]):
+    """Title, caption, headers and cells shared by the Markdown and HTML renderings."""
+    ks = sorted({1, *map(int, recall_ks)})
+    columns = {  # table column -> displayed header
+        "reference": "reference",
+        "query": "query",
+        "method": "method",
+        "network": "network",
+        "layer": "layer",
+        "encoder": "encoder",
+        "weights": "weights",
+        "auc": "auc",
+        "auc_vprbench": "auc_vprbench",
+        **{recall_column(k): f"R@{k}" for k in ks},
+        "recall_at_100p": "R@100P",
+        "n_queries": "queries",
+    }
+    caption = AUC_CAPTION
+    if any(str(r["n_queries_with_match"]) != str(r["n_queries"]) for r in rows):
+        columns["n_queries_with_match"] = "with match"
+        caption += " " + WITH_MATCH_CAPTION
+    gts = sorted({str(r["ground_truth"]) for r in rows if r["ground_truth"] != ""})
+    if gts:
+        caption = f"Ground truth: {'; '.join(gts)}. {caption}"
+    cells = [[_f3(r[c]) for c in columns] for r in rows]
+    return f"{dataset}: AUC per method", caption, list(columns.values()), cells
+
+
+def markdown_table(dataset: str, rows: list[dict], recall_ks: Iterable[int] = (1, 5, 10)) -> str:
+    """A Markdown AUC table for one dataset, with a caption stating both AUC definitions.
+
+    Shows a ``with match`` column (``n_queries_with_match``) only when it differs from
+    ``n_queries`` in some row.
+    """
+    title, caption, headers, cells = _display(dataset, rows, recall_ks)
+    lines = [
+        f"# {title}",
+        "",
+        caption,
+        "",
+        "| " + " | ".join(headers) + " |",
+        "|" + "|".join(["---"] * len(headers)) + "|",
+    ]
+    lines += ["| " + " | ".join(row) + " |" for row in cells]
+    return "\n".join(lines) + "\n"
+
+
+def _inline(text: str) -> str:
+    return re.sub(r"`([^`]+)`", r"<code>\1</code>", html.escape(text, quote=False))
+
+
+def html_table(dataset: str, rows: list[dict], recall_ks: Iterable[int] = (1, 5, 10)) -> str:
+    """The Markdown table as a standalone HTML page (what ``snakemake --report`` can display)."""
+    title, caption, headers, cells = _display(dataset, rows, recall_ks)
+    head = "".join(f"<th>{html.escape(h)}</th>" for h in headers)
+    body = "\n".join(
+        "<tr>" + "".join(f"<td>{html.escape(c)}</td>" for c in row) + "</tr>" for row in cells
+    )
+    return (
+        "<!DOCTYPE html>\n<html><head><meta charset='utf-8'>"
+        f"<title>{html.escape(title)}</title>\n<style>"
+        "body{font-family:sans-serif;font-size:14px;margin:1em}"
+        "table{border-collapse:collapse}th,td{border:1px solid #ccc;padding:2px 6px}"
+        "td{font-variant-numeric:tabular-nums}th{background:#eee}"
+        "</style></head><body>\n"
+        f"<h1>{html.escape(title)}</h1>\n<p>{_inline(caption)}</p>\n"
+        f"<table>\n<thead><tr>{head}</tr></thead>\n<tbody>\n{body}\n</tbody>\n</table>\n"
+        "</body></html>\n"
+    )

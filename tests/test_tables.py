@@ -1,0 +1,293 @@
+"""AUC tables: one table per dataset, merged into auc.csv; R@K columns follow recall_ks; report."""
+
+import base64
+import csv
+import json
+import re
+import subprocess
+import sys
+import zipfile
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vprscale.tables import dataset_table_stage, markdown_table, merge_tables, table_columns
+
+REPO = Path(__file__).resolve().parents[1]
+SNAKEFILE = REPO / "workflow" / "Snakefile"
+DESIGN_COLUMNS = (
+    "dataset reference query method network layer encoder weights auc auc_vprbench recall_at_1 "
+    "recall_at_100p n_queries"
+).split()
+
+
+def record(dataset="alpha", query="night", method="sad", ks=(1, 5, 10), **extra) -> dict:
+    """An evaluation record as evaluate_stage writes it."""
+    return {
+        "dataset": dataset,
+        "reference": "day",
+        "query": query,
+        "method": method,
+        "network": "",
+        "layer": "",
+        "encoder": "",
+        "weights": "",
+        "auc": 0.5,
+        "auc_vprbench": 0.75,
+        **{f"recall_at_{k}": min(1.0, 0.5 + 0.01 * k) for k in ks},
+        "recall_at_100p": 0.125,
+        "n_queries": 12,
+        "n_queries_with_match": 12,
+        "ground_truth": "frame-aligned, +-2 frames",
+        "curve": {"precision": [1.0, 0.5], "recall": [0.0, 1.0]},
+        **extra,
+    }
+
+
+def write_records(folder: Path, records: list[dict]) -> list[Path]:
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for i, rec in enumerate(records):
+        path = folder / f"{i}.json"
+        path.write_text(json.dumps(rec))
+        paths.append(path)
+    return paths
+
+
+def make_table(folder: Path, dataset: str, ks, records: list[dict]) -> Path:
+    """Write ``folder/{dataset}.csv`` (and .md, .html) with dataset_table_stage."""
+    paths = write_records(folder / "records" / dataset, records)
+    table = folder / f"{dataset}.csv"
+    dataset_table_stage(
+        paths, dataset, ks, table, folder / f"{dataset}.md", folder / f"{dataset}.html"
+    )
+    return table
+
+
+def read_csv(path: Path) -> tuple[list[str], list[dict]]:
+    with open(path, newline="") as fh:
+        reader = csv.DictReader(fh)
+        return list(reader.fieldnames), list(reader)
+
+
+def write_csv(path: Path, columns: list[str], rows: list[dict]) -> Path:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    return path
+
+
+# ---- unit tests of the tables ------------------------------------------------------------------
+def test_recall_ks_1_20_gives_recall_at_1_and_20_columns_and_no_recall_at_5(tmp_path):
+    ks = [1, 20]
+    table = make_table(tmp_path, "alpha", ks, [record(ks=ks), record(query="dusk", ks=ks)])
+    columns, rows = read_csv(table)
+    assert "recall_at_1" in columns and "recall_at_20" in columns
+    assert "recall_at_5" not in columns and "recall_at_10" not in columns
+    assert set(DESIGN_COLUMNS) <= set(columns)
+    assert columns.index("recall_at_1") < columns.index("recall_at_20")
+    assert columns.index("recall_at_20") < columns.index("recall_at_100p")
+    assert [r["query"] for r in rows] == ["dusk", "night"]  # sorted by key
+    assert rows[0]["recall_at_20"] == "0.7000"
+    md = (tmp_path / "alpha.md").read_text()
+    assert "| R@1 | R@20 | R@100P |" in md and "R@5" not in md
+    assert "R@20" in (tmp_path / "alpha.html").read_text()
+
+
+def test_recall_at_1_is_always_a_column(tmp_path):
+    table = make_table(tmp_path, "alpha", [5], [record(ks=[5])])
+    columns, rows = read_csv(table)
+    assert columns[columns.index("recall_at_1") + 1] == "recall_at_5"
+    assert rows[0]["recall_at_1"] == ""
+
+
+def test_two_dataset_tables_merge_with_the_union_of_their_ks(tmp_path):
+    alpha = make_table(
+        tmp_path, "alpha", [1, 20], [record(ks=[1, 20]), record(method="seqslam", ks=[1, 20])]
+    )
+    beta = make_table(tmp_path, "beta", [1, 5], [record("beta", ks=[1, 5])])
+    out = tmp_path / "auc.csv"
+    merge_tables([beta, alpha], out)
+    columns, rows = read_csv(out)
+    assert columns == table_columns([1, 5, 20])
+    assert [(r["dataset"], r["method"]) for r in rows] == [
+        ("alpha", "sad"),
+        ("alpha", "seqslam"),
+        ("beta", "sad"),
+    ]
+    by = {r["dataset"]: r for r in rows}
+    assert by["alpha"]["recall_at_5"] == "" and by["alpha"]["recall_at_20"] == "0.7000"
+    assert by["beta"]["recall_at_20"] == "" and by["beta"]["recall_at_5"] == "0.5500"
+    assert by["beta"]["auc"] == "0.5000" and by["beta"]["n_queries"] == "12"
+
+
+def test_merge_keeps_columns_it_does_not_know(tmp_path):
+    alpha = make_table(tmp_path, "alpha", [1], [record()])
+    columns, rows = read_csv(alpha)
+    rows[0]["peak_memory_mb"] = "12"
+    write_csv(alpha, [*columns, "peak_memory_mb"], rows)
+    merge_tables([alpha], tmp_path / "auc.csv")
+    columns, rows = read_csv(tmp_path / "auc.csv")
+    assert columns[-1] == "peak_memory_mb" and rows[0]["peak_memory_mb"] == "12"
+
+
+def test_a_duplicate_key_is_an_error_naming_the_file(tmp_path):
+    alpha = make_table(tmp_path, "alpha", [1], [record()])
+    columns, rows = read_csv(alpha)
+    write_csv(alpha, columns, rows + rows)
+    with pytest.raises(ValueError, match=re.escape(str(alpha)) + ".*second row"):
+        merge_tables([alpha], tmp_path / "auc.csv")
+    other = tmp_path / "elsewhere" / "alpha.csv"
+    other.parent.mkdir()
+    write_csv(other, columns, rows)
+    write_csv(alpha, columns, rows)
+    with pytest.raises(ValueError, match=re.escape(str(other)) + ".*also in"):
+        merge_tables([alpha, other], tmp_path / "auc.csv")
+    assert not (tmp_path / "auc.csv").exists()
+
+
+def test_a_dataset_column_unlike_the_file_name_is_an_error_naming_the_file(tmp_path):
+    alpha = make_table(tmp_path, "alpha", [1], [record()])
+    beta = write_csv(tmp_path / "beta.csv", *read_csv(alpha))  # alpha's rows under beta's name
+    with pytest.raises(ValueError, match=re.escape(str(beta)) + ".*'alpha'.*'beta'"):
+        merge_tables([alpha, beta], tmp_path / "auc.csv")
+
+
+def test_a_record_of_another_dataset_or_without_a_requested_k_is_an_error(tmp_path):
+    paths = write_records(tmp_path / "r1", [record("beta")])
+    with pytest.raises(ValueError, match=re.escape(str(paths[0]))):
+        dataset_table_stage(
+            paths, "alpha", [1], *(tmp_path / f"a.{e}" for e in "csv md html".split())
+        )
+    paths = write_records(tmp_path / "r2", [record(ks=[1, 5])])
+    with pytest.raises(ValueError, match=re.escape(str(paths[0])) + ".*recall_at_20"):
+        dataset_table_stage(
+            paths, "alpha", [1, 20], *(tmp_path / f"a.{e}" for e in "csv md html".split())
+        )
+
+
+def test_markdown_shows_queries_with_match_only_when_it_differs():
+    same = [record(), record(query="dusk")]
+    md = markdown_table("alpha", same, [1, 5, 10])
+    assert "with match" not in md
+    assert "auc_vprbench" in md and "recall over all queries that have a true match" in md
+    differs = [record(), record(query="dusk", n_queries_with_match=9)]
+    md = markdown_table("alpha", differs, [1, 5, 10])
+    header = next(line for line in md.splitlines() if line.startswith("| reference"))
+    assert header.endswith("| queries | with match |")
+    assert "| 12 | 9 |" in md and "| 12 | 12 |" in md
+    assert "auc_vprbench" in md and "recall over all queries that have a true match" in md
+
+
+# ---- end to end: two configs one after the other in one working directory --------------------
+def tiny(name: str, seed: int, recall_ks: list[int]) -> dict:
+    return {
+        "datasets": {
+            name: {
+                "kind": "synthetic_route",
+                "generate": {
+                    "seed": seed,
+                    "n_frames": 12,
+                    "image_size": [64, 48],
+                    "traverses": {
+                        "day": {"condition": "day", "lateral_offset_m": 0.0},
+                        "night": {"condition": "night", "lateral_offset_m": 0.0},
+                    },
+                },
+                "ground_truth": {"type": "frame_aligned", "tolerance": 1},
+            }
+        },
+        "webcams": {},
+        "methods": ["sad"],
+        "evaluation": {"recall_ks": recall_ks},
+    }
+
+
+def snakemake(workdir: Path, *args: str, check: bool = True) -> subprocess.CompletedProcess:
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--directory", str(workdir)]
+    proc = subprocess.run([*cmd, "--cores", "2", *args], capture_output=True, text=True)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"snakemake {' '.join(args)} failed:\n{proc.stdout}\n{proc.stderr}")
+    return proc
+
+
+@pytest.fixture(scope="module")
+def two_runs(tmp_path_factory):
+    workdir = tmp_path_factory.mktemp("two_configs")
+    configs = {"a.yaml": tiny("alpha", 1, [1, 20]), "b.yaml": tiny("beta", 2, [1, 5])}
+    # the default config/config.yaml of this working directory: a dataset never run here
+    (workdir / "config").mkdir()
+    configs["config/config.yaml"] = tiny("gamma", 3, [1])
+    for name, config in configs.items():
+        (workdir / name).write_text(yaml.safe_dump(config))
+    snakemake(workdir, "--configfile", str(workdir / "a.yaml"))
+    snakemake(workdir, "--configfile", str(workdir / "b.yaml"))
+    return workdir
+
+
+def test_runs_of_two_configs_add_up_in_auc_csv(two_runs):
+    tables = two_runs / "results" / "tables"
+    columns, rows = read_csv(tables / "auc.csv")
+    assert {r["dataset"] for r in rows} == {"alpha", "beta"}
+    assert len(rows) == 2 and all(r["method"] == "sad" and r["query"] == "night" for r in rows)
+    assert set(DESIGN_COLUMNS) <= set(columns)
+    assert [c for c in columns if c.startswith("recall_at_")] == [
+        "recall_at_1",
+        "recall_at_5",
+        "recall_at_20",
+        "recall_at_100p",
+    ]
+    by = {r["dataset"]: r for r in rows}
+    assert by["alpha"]["recall_at_5"] == "" and by["alpha"]["recall_at_20"] != ""
+    assert by["beta"]["recall_at_20"] == "" and by["beta"]["recall_at_5"] != ""
+    assert "recall_at_5" not in read_csv(tables / "alpha.csv")[0]
+    assert "R@20" in (tables / "alpha.md").read_text()
+    # the first config again: nothing to do, its dataset and the other's stay in auc.csv
+    dry = snakemake(two_runs, "-n", "--configfile", str(two_runs / "a.yaml"))
+    assert "Nothing to be done" in dry.stdout + dry.stderr
+
+
+def embedded_results(report: Path) -> dict:
+    text = report.read_text()
+    return json.loads(re.search(r"var results = (\{.*?\});\n", text).group(1))
+
+
+def decode(data_uri: str) -> str:
+    return base64.b64decode(data_uri.rpartition("base64,")[2]).decode()
+
+
+def test_report_of_the_run_config_has_the_markdown_tables_and_the_description(two_runs):
+    snakemake(two_runs, "--report", "results/report.html", "--configfile", str(two_runs / "b.yaml"))
+    report = two_runs / "results" / "report.html"
+    results = embedded_results(report)
+    assert {"results/tables/auc.csv", "results/tables/beta.md", "results/tables/beta.html"} <= set(
+        results
+    )
+    md = decode(results["results/tables/beta.md"]["data_uri"])
+    assert "# beta: AUC per method" in md and "| R@1 | R@5 | R@100P |" in md
+    assert "<table>" in decode(results["results/tables/beta.html"]["data_uri"])
+    assert "auc_vprbench" in results["results/tables/beta.md"]["caption"]
+    assert "reproduces and extends Chen et al." in report.read_text()  # workflow description
+
+    snakemake(two_runs, "--report", "results/report.zip", "--configfile", str(two_runs / "a.yaml"))
+    with zipfile.ZipFile(two_runs / "results" / "report.zip") as zf:
+        mds = [n for n in zf.namelist() if n.endswith("alpha.md")]
+        assert mds and "| R@1 | R@20 | R@100P |" in zf.read(mds[0]).decode()
+
+
+def test_report_without_the_run_configfile_stops_naming_it(two_runs):
+    proc = snakemake(two_runs, "--report", "results/report.html", check=False)
+    assert proc.returncode != 0
+    lines = [line for line in (proc.stdout + proc.stderr).splitlines() if "report file(s)" in line]
+    assert len(lines) == 1, proc.stdout + proc.stderr
+    assert "results/tables/gamma.csv" in lines[0]
+    assert "snakemake --report results/report.html --configfile b.yaml" in lines[0]
+
+
+def test_auc_is_not_a_dataset_name(tmp_path):
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump(tiny("auc", 1, [1])))
+    proc = snakemake(tmp_path, "-n", "--configfile", str(tmp_path / "config.yaml"), check=False)
+    assert proc.returncode != 0
+    assert "dataset name 'auc' is reserved" in proc.stdout + proc.stderr

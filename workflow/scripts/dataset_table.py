@@ -1,0 +1,16 @@
+"""One dataset's AUC table as CSV, Markdown and HTML (vprscale.tables.dataset_table_stage)."""
+
+from vprscale.log import run_logged
+from vprscale.tables import dataset_table_stage
+
+sm = snakemake  # noqa: F821
+run_logged(
+    sm.log[0],
+    dataset_table_stage,
+    list(sm.input),
+    sm.wildcards.dataset,
+    sm.params.recall_ks,
+    sm.output.table,
+    sm.output.markdown,
+    sm.output.html,
+)
