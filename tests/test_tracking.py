@@ -43,6 +43,21 @@ def data_jobs(proc) -> set[tuple[str, tuple[str, ...]]]:
     return {job for job in scheduled(proc) if job[0] in stages}
 
 
+def report_jobs(proc) -> set[tuple[str, tuple[str, ...]]]:
+    """The scheduled table, figure and target jobs."""
+    return scheduled(proc) - data_jobs(proc)
+
+
+def downstream(dataset, *pairs):
+    """The table and figure jobs that follow a change of ``pairs`` of ``dataset``."""
+    return {
+        ("dataset_table", (dataset,)),
+        ("auc_table", ()),
+        ("all", ()),
+        *(("pr_figure", (dataset, ref, query)) for ref, query in pairs),
+    }
+
+
 def pair_jobs(dataset, reference, query, traverse=None):
     jobs = {
         ("ground_truth", (dataset, reference, query)),
@@ -107,6 +122,7 @@ def test_edited_added_and_removed_images_rerun_exactly_their_dependants(local_ru
     os.utime(frame, ns=(st.st_atime_ns, st.st_mtime_ns))  # even with the old mtime
     dry = snakemake(work, "-n")
     assert data_jobs(dry) == pair_jobs("loc", "day_left", "night_right", "night_right")
+    assert report_jobs(dry) == downstream("loc", ("day_left", "night_right"))
     snakemake(work)
 
     # add one frame to day_right: only pair (day_left, day_right); it has no counterpart
@@ -144,6 +160,7 @@ def test_a_replaced_ground_truth_file_reruns_ground_truth_and_evaluation(local_r
         ("ground_truth", ("corr", "a", "b")),
         ("evaluate", ("corr", "a", "b", "sad")),
     }
+    assert report_jobs(dry) == downstream("corr", ("a", "b"))
     snakemake(work)
     assert data_jobs(snakemake(work, "-n")) == set()
 
