@@ -27,16 +27,57 @@ datasets:
 webcams:
   synthetic_amos:                 # AMOS-style archive for the curation and training stages
     kind: synthetic_webcams       # generated offline into resources/webcams/synthetic_amos/
-    generate:
-      seed: 0
-      n_cameras: 16               # one camera = one place = one class
-      images_per_camera: 40
+    generate:                     # its scenes are other worlds than the route benchmark's: each
+      seed: 0                     # camera's world comes from its own seed drawn from (seed, 2014,
+      n_cameras: 16               # camera), never the route's world (test_deep checks it), as
+      images_per_camera: 40       # SPED is geographically apart from the test datasets
       image_size: [256, 192]
       months: ["2014-02", "2014-08"]   # like SPED: February and August 2014
       black_fraction: 0.05        # pitch-black frames for curation to remove
       corrupt_fraction: 0.04      # truncated or garbage files for curation to remove
 
-methods: [seqslam, sad]           # classical baselines run on every pair
+fractals:                         # formula-driven pre-training data (FractalDB-style, offline)
+  fractaldb:                      # -> resources/fractals/fractaldb/, the stand-in for ImageNet
+    generate: {seed: 0, n_classes: 32, images_per_class: 40, val_per_class: 4, size: 256}
+
+curate:                           # SPED-style curation of every webcam archive
+  months: ["2014-02", "2014-08"]  # capture months kept (the paper's); [] = all
+  min_images: 10                  # cameras with fewer usable images are dropped
+  val_fraction: 0.1               # per camera (the paper: ~50 of ~550)
+  size: 256                       # resized once to the training size (the paper's 256x256)
+
+train:                            # shared by every model with train_on; the paper: 120k iterations
+  iterations: 300                 # of batch 50, lr 0.01 / 10 every 60k. Offline budget: a short
+  batch_size: 50                  # schedule on 127-pixel crops (models' input_size) so that the
+  lr: 0.01                        # whole default run stays within 15 minutes on 2 cores
+  lr_step: 200
+  gamma: 0.1
+  momentum: 0.9
+  weight_decay: 0.005
+  val_every: 50
+  checkpoint_every: 50
+
+models:                           # name -> architecture and where its weights come from
+  fractal_caffenet:               # CaffeNet pre-trained on fractals: the offline CaffeNet row
+    {network: caffenet, input_size: 127, train_on: fractaldb}
+  amosnet:                        # AMOSNet: trained from scratch on the curated webcams
+    {network: amosnet, input_size: 127, train_on: synthetic_amos}
+  hybridnet:                      # HybridNet: conv1-5 from the fractal CaffeNet, then trained
+    network: hybridnet
+    input_size: 127
+    init_from: fractal_caffenet
+    init_layers: [conv1, conv2, conv3, conv4, conv5]
+    train_on: synthetic_amos
+  amosnet_random: {network: amosnet, input_size: 127, seed: 1}      # controls: random weights
+  hybridnet_random: {network: hybridnet, input_size: 127, seed: 2}
+  caffenet_random: {network: caffenet, input_size: 127, seed: 3}
+
+cnn:                              # features of every model at every layer, "no encoding"
+  layers: null                    # null = all: conv3..conv6, fc7, fc8 (fc6 for CaffeNet)
+  metric: cosine                  # cosine | l2 | l1
+  feature_dtype: float32          # float16 halves the cache
+
+methods: [seqslam, sad, cnn]      # run on every pair
 
 seqslam:                          # OpenSeqSLAM defaults (Milford & Wyeth, ICRA 2012)
   image_size: [64, 32]            # width, height of the downsampled grey image

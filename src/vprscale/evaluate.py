@@ -94,3 +94,25 @@ def evaluate_stage(
     )
     save_json(output, record)
     return record
+
+
+def evaluate_many_stage(
+    config: dict,
+    dataset: str,
+    reference: str,
+    query: str,
+    method: str,
+    match_files: list[str | Path],
+    ground_truth_file: str | Path,
+    outputs: list[str | Path],
+    labels: list[dict],
+) -> list[dict]:
+    """:func:`evaluate_stage` for several match files of one pair (e.g. every layer of a model)."""
+    if not len(match_files) == len(outputs) == len(labels):
+        raise ValueError(
+            f"{len(match_files)} match files, {len(outputs)} outputs and {len(labels)} labels"
+        )
+    return [
+        evaluate_stage(config, dataset, reference, query, method, m, ground_truth_file, out, lab)
+        for m, out, lab in zip(match_files, outputs, labels, strict=True)
+    ]

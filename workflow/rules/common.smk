@@ -32,19 +32,57 @@ from vprscale.datasets import (
 from vprscale.datasets.loader import ground_truth_conf  # noqa: E402
 
 from vprscale.datasets.tracking import check_inputs  # noqa: E402
+from vprscale.models import (
+    WEIGHT_FILES,
+    caffemodel_path,
+    check_models,
+    cnn_layers,
+    cnn_models,
+    model_specs,
+    weights_label,
+)  # noqa: E402
 
 # --config values arrive as strings from Snakemake's parser: give them their YAML types, then
 # validate (schema + semantics) and check every local input, all before the first job.
 reparse_config_overrides(config, workflow.config_settings.config_args)
 try:
     validate_config(config, Path(workflow.basedir) / "schemas" / "config.schema.yaml")
+    check_models(config)
     INPUTS = check_inputs(config)
-except ConfigError as err:
+except (ConfigError, ValueError) as err:
     raise WorkflowError(str(err)) from None
 
 DATASETS = config["datasets"]
 WEBCAMS = config["webcams"]
 METHODS = config["methods"]
+# methods with one match file per pair ({method}.npz); cnn has one per model x layer x encoder
+PIXEL_METHODS = [m for m in METHODS if m != "cnn"]
+MODELS = model_specs(config)
+FRACTALS = config["fractals"]
+CNN_MODELS = cnn_models(config) if "cnn" in METHODS else []
+ENCODERS = ["none"]
+
+
+def _cnn_groups():
+    """Models grouped by the layers they are matched at: rule suffix -> (layers, models)."""
+    by_layers = {}
+    for m in CNN_MODELS:
+        by_layers.setdefault(tuple(cnn_layers(config, m)), []).append(m)
+    groups = {}
+    for layers, models in by_layers.items():
+        networks = sorted({MODELS[m].network for m in models})
+        groups["_".join(networks) + ("" if len(by_layers) == 1 else "")] = (
+            layers,
+            models,
+        )
+    if len(groups) != len(
+        by_layers
+    ):  # two layer sets over the same networks: number them
+        groups = {str(i): v for i, v in enumerate(by_layers.items())}
+    return groups
+
+
+CNN_GROUPS = _cnn_groups()
 NEVER = "(?!x)x"  # a regex that matches nothing
 
 
@@ -76,6 +114,8 @@ DOWNLOADED_DATASETS = _alternatives(_downloaded())
 GENERATED_WEBCAMS = _alternatives(
     n for n, w in WEBCAMS.items() if w["kind"] == "synthetic_webcams" and not w["root"]
 )
+TRAINED_MODELS = _alternatives(m for m, spec in MODELS.items() if spec.trained)
+UNTRAINED_MODELS = _alternatives(m for m, spec in MODELS.items() if not spec.trained)
 PAIRS = [
     (d, ref, query)
     for d, dconf in DATASETS.items()
@@ -88,8 +128,13 @@ wildcard_constraints:
     traverse=_alternatives(t for d in DATASETS.values() for t in traverse_specs(d)),
     reference=_alternatives(ref for _, ref, _ in PAIRS),
     query=_alternatives(query for _, _, query in PAIRS),
-    method=_alternatives(METHODS),
+    method=_alternatives(PIXEL_METHODS),
     archive=_alternatives(WEBCAMS),
+    fractal=_alternatives(FRACTALS),
+    model=_alternatives(MODELS),
+    layer=_alternatives(layer for m in MODELS for layer in cnn_layers(config, m)),
+    encoder=_alternatives(ENCODERS),
+    weightfile=_alternatives(WEIGHT_FILES),
 
 
 # ---- input functions ---------------------------------------------------------------------------
@@ -112,6 +157,39 @@ def ground_truth_inputs(wildcards):
     if files:
         inputs["files"] = files
     return inputs
+
+
+def webcam_manifest(wildcards):
+    """The generated archive's manifest, or none for a root: folder (fingerprinted instead)."""
+    w = WEBCAMS[wildcards.archive]
+    return [] if w["root"] else f"resources/webcams/{wildcards.archive}/manifest.json"
+
+
+def webcam_dir(wildcards):
+    w = WEBCAMS[wildcards.archive]
+    return w["root"] or f"resources/webcams/{wildcards.archive}"
+
+
+def store_file(name):
+    """The curated store a model trains on: a curated webcam archive or a fractal store."""
+    if name in FRACTALS:
+        return f"resources/fractals/{name}/store.json"
+    return f"results/curated/{name}/store.json"
+
+
+def model_init_inputs(wildcards):
+    """What a model's initial weights are read from: a caffemodel, another model, or nothing."""
+    spec = MODELS[wildcards.model]
+    if spec.caffemodel:
+        return {"caffemodel": str(caffemodel_path(spec.caffemodel))}
+    if spec.init_from:
+        return {"init": f"results/models/{spec.init_from}/model.pt"}
+    return {}
+
+
+def train_inputs(wildcards):
+    spec = MODELS[wildcards.model]
+    return {"store": store_file(spec.train_on), **model_init_inputs(wildcards)}
 
 
 def sad_inputs(wildcards):
@@ -146,6 +224,56 @@ def traverse_fingerprint(wildcards):
 def ground_truth_fingerprint(wildcards):
     w = wildcards
     return INPUTS.pair_fingerprint(w.dataset, w.reference, w.query)
+
+
+def webcam_fingerprint(wildcards):
+    return INPUTS.archive_fingerprint(wildcards.archive)
+
+
+def model_params(wildcards):
+    """What a model's initial weights depend on (the resolved models: entry)."""
+    spec = MODELS[wildcards.model]
+    return {
+        "network": spec.network,
+        "seed": spec.seed,
+        "input_size": spec.input_size,
+        "num_classes": spec.num_classes,
+        "caffemodel": spec.caffemodel,
+        "init_from": spec.init_from,
+        "init_layers": list(spec.init_layers),
+        "weights": weights_label(config, wildcards.model),
+    }
+
+
+def train_params(wildcards):
+    return {**config["train"], **config["models"][wildcards.model].get("train", {})}
+
+
+def fractal_params(wildcards):
+    return FRACTALS[wildcards.fractal].get("generate", {})
+
+
+def extract_params(wildcards):
+    c = config["cnn"]
+    return {
+        "layers": cnn_layers(config, wildcards.model),
+        "dtype": c["feature_dtype"],
+        "batch_size": c["batch_size"],
+        "channels_last": c["channels_last"],
+    }
+
+
+def cnn_labels(wildcards):
+    """The table labels of a model's evaluation records, one per layer (encoder none)."""
+    return [
+        {
+            "network": MODELS[wildcards.model].network,
+            "layer": layer,
+            "encoder": "none",
+            "weights": weights_label(config, wildcards.model),
+        }
+        for layer in cnn_layers(config, wildcards.model)
+    ]
 
 
 def preprocess_params(wildcards):
@@ -183,26 +311,52 @@ def dataset_targets():
     return out
 
 
+def _pair_outputs(kind, ext, d, ref, query, layers=None):
+    """Match or evaluation files of one pair: pixel methods, then cnn model x layer x encoder."""
+    base = f"results/{kind}/{d}/{ref}/{query}"
+    out = [f"{base}/{m}.{ext}" for m in PIXEL_METHODS]
+    for model in CNN_MODELS:
+        for layer in cnn_layers(config, model):
+            if layers is None or layer in layers:
+                out += [f"{base}/cnn/{model}/{layer}/{e}.{ext}" for e in ENCODERS]
+    return out
+
+
 def match_targets():
-    return [
-        f"results/matches/{d}/{ref}/{query}/{m}.npz"
-        for d, ref, query in PAIRS
-        for m in METHODS
-    ]
+    return [f for p in PAIRS for f in _pair_outputs("matches", "npz", *p)]
 
 
 def evaluation_records():
-    return [
-        f"results/evaluation/{d}/{ref}/{query}/{m}.json"
-        for d, ref, query in PAIRS
-        for m in METHODS
-    ]
+    return [f for p in PAIRS for f in _pair_outputs("evaluation", "json", *p)]
+
+
+# the PR figure of a pair shows the pixel methods and every model at this layer
+FIGURE_LAYERS = ("conv5",)
 
 
 def pair_records(wildcards):
+    w = wildcards
+    return _pair_outputs(
+        "evaluation", "json", w.dataset, w.reference, w.query, FIGURE_LAYERS
+    )
+
+
+def model_targets():
+    """Every model file: the trained networks and their controls."""
+    return [f"results/models/{m}/model.pt" for m in MODELS]
+
+
+def curated_targets():
+    stores = {MODELS[m].train_on for m in MODELS if MODELS[m].trained}
+    return [store_file(s) for s in sorted(stores)] + [
+        f"results/curated/{a}/store.json" for a in WEBCAMS
+    ]
+
+
+def feature_targets():
+    traverses = dict.fromkeys((d, t) for d, ref, query in PAIRS for t in (ref, query))
     return [
-        f"results/evaluation/{wildcards.dataset}/{wildcards.reference}/{wildcards.query}/{m}.json"
-        for m in METHODS
+        f"results/features/{d}/{t}/{m}.h5" for d, t in traverses for m in CNN_MODELS
     ]
 
 
@@ -218,7 +372,7 @@ def figure_targets():
 
 
 def get_final_output():
-    return table_targets() + figure_targets() + dataset_targets()
+    return table_targets() + figure_targets() + dataset_targets() + curated_targets()
 
 
 # ---- tables and report -------------------------------------------------------------------------
@@ -243,10 +397,10 @@ if MERGED_TABLE.stem in DATASETS:
 def dataset_records(wildcards):
     """The evaluation records of one dataset's table: its pairs x the config's methods."""
     return [
-        f"results/evaluation/{d}/{ref}/{query}/{m}.json"
+        f
         for d, ref, query in PAIRS
         if d == wildcards.dataset
-        for m in METHODS
+        for f in _pair_outputs("evaluation", "json", d, ref, query)
     ]
 
 

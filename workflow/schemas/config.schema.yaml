@@ -20,12 +20,73 @@ properties:
     default: {}
     propertyNames: {pattern: "^[A-Za-z0-9_]+$"}
     additionalProperties: {$ref: "#/definitions/webcam_archive"}
+  fractals:
+    description: >
+      Formula-driven pre-training data (FractalDB-style classes of iterated-function-system
+      fractals, Kataoka et al. 2020), generated offline into resources/fractals/<name>/ as a
+      curated store; a model trains on it with train_on (weights label fractal-pretrain).
+    type: object
+    default: {}
+    propertyNames: {pattern: "^[A-Za-z0-9_]+$"}
+    additionalProperties:
+      type: object
+      additionalProperties: false
+      properties:
+        generate: {description: Generator settings (vprscale.synthetic.fractals.DEFAULT_FRACTAL_CONF)., type: object, default: {}}
+  curate:
+    description: >
+      SPED-style curation of every webcam archive (vprscale.curate.DEFAULT_CURATE_CONF): black,
+      corrupted, flat and repeated frames removed, months selected, cameras with too few images
+      dropped, train/validation split, resized once into results/curated/<archive>/.
+    type: object
+    default: {}
+  train:
+    description: >
+      Training settings shared by every model with train_on (vprscale.train.DEFAULT_TRAIN_CONF):
+      seed, iterations, batch_size, lr, lr_step, gamma, momentum, weight_decay, ... A model's own
+      train: entry is merged over these.
+    type: object
+    default: {}
+  models:
+    description: >
+      Networks to extract features from, by a name of your choice (used in result paths): an
+      architecture and where its weights come from (vprscale.models).
+    type: object
+    default: {}
+    propertyNames: {pattern: "^[A-Za-z0-9_]+$"}
+    additionalProperties: {$ref: "#/definitions/model"}
+  cnn:
+    description: >
+      The cnn method, per model and layer ("no encoding": a layer's flattened activations).
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      models:
+        description: Models to extract and match (default null = every model of models:).
+        type: [array, "null"]
+        items: {type: string}
+        default: null
+      layers:
+        description: >
+          Layers to extract and match (default null = all of each network's: conv3, conv4, conv5,
+          conv6, fc7, fc8 for AMOSNet/HybridNet; conv3, conv4, conv5, fc6, fc7, fc8 for
+          CaffeNet/PlaceNet, whose fc6 is the paper's "Conv6" column, and either name selects it).
+        type: [array, "null"]
+        items: {enum: [conv1, conv2, conv3, conv4, conv5, conv6, fc6, fc7, fc8]}
+        default: null
+      metric: {description: Similarity of two descriptors., enum: [cosine, l2, l1], default: cosine}
+      feature_dtype: {description: Storage dtype of the cached activations., enum: [float32, float16], default: float32}
+      batch_size: {description: Images per forward pass when extracting., type: integer, minimum: 1, default: 50}
+      channels_last: {description: Run extraction in channels-last memory format (faster on CPU)., type: boolean, default: true}
   methods:
-    description: Place recognition methods to run on every pair of every dataset.
+    description: >
+      Place recognition methods to run on every pair of every dataset: seqslam and sad (pixels),
+      cnn (every model of cnn.models at every layer of cnn.layers).
     type: array
     minItems: 1
     uniqueItems: true
-    items: {enum: [seqslam, sad]}
+    items: {enum: [seqslam, sad, cnn]}
     default: [seqslam, sad]
   seqslam:
     description: SeqSLAM / SAD parameters (Milford & Wyeth 2012; OpenSeqSLAM defaults).
@@ -134,6 +195,20 @@ definitions:
           properties:
             reference: {type: string}
             query: {type: string}
+  model:
+    type: object
+    additionalProperties: false
+    required: [network]
+    properties:
+      network: {description: Architecture (vprscale.nets.NETWORKS)., enum: [amosnet, hybridnet, caffenet, placenet]}
+      seed: {description: Seed of the random initialisation., type: integer, minimum: 0, default: 0}
+      input_size: {description: Side of the (centre or random) crop fed to the network (227 as Caffe)., type: integer, minimum: 67, default: 227}
+      num_classes: {description: "Outputs of fc8 when not trained (default: the network's, 2543/1000/205); a trained model has one per class of its store.", type: [integer, "null"], minimum: 1, default: null}
+      caffemodel: {description: "Weights from a .caffemodel: a known name (bvlc_reference_caffenet, places205_alexnet; downloaded into resources/weights/) or a local path.", type: [string, "null"], default: null}
+      init_from: {description: Another model whose init_layers initialise this one (HybridNet's conv1-5 from CaffeNet)., type: [string, "null"], default: null}
+      init_layers: {description: Layers copied from init_from., type: array, items: {type: string}, default: []}
+      train_on: {description: "A webcam archive (webcams:, curated first) or a fractal store (fractals:) to train on; null = not trained.", type: [string, "null"], default: null}
+      train: {description: "This model's training settings, merged over the shared train: section.", type: object, default: {}}
   webcam_archive:
     type: object
     additionalProperties: false

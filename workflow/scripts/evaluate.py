@@ -1,19 +1,21 @@
-"""Evaluate one match file (vprscale.evaluate.evaluate_stage)."""
+"""Evaluate one match file (vprscale.evaluate.evaluate_stage); cnn rules pass their labels."""
 
 from vprscale.evaluate import evaluate_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821
-w = sm.wildcards
+w = dict(sm.wildcards.items())
+params = dict(sm.params.items())
 run_logged(
     sm.log[0],
     evaluate_stage,
     sm.config,
-    w.dataset,
-    w.reference,
-    w.query,
-    w.method,
+    w["dataset"],
+    w["reference"],
+    w["query"],
+    w.get("method", "cnn"),
     sm.input.matches,
     sm.input.ground_truth,
     sm.output[0],
+    params.get("labels"),
 )

@@ -21,10 +21,11 @@ pair.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 
 from vprscale.config import ConfigError
 
-from .index import files_fingerprint
+from .index import files_fingerprint, fingerprint
 from .loader import dataset_pairs, load_dataset
 
 
@@ -36,6 +37,11 @@ class InputState:
     ground_truth_files: dict[tuple[str, str, str], list[str]] = field(default_factory=dict)
     ground_truth: dict[tuple[str, str, str], str] = field(default_factory=dict)
     summaries: dict[tuple[str, str, str], str] = field(default_factory=dict)
+    archives: dict[str, str] = field(default_factory=dict)
+
+    def archive_fingerprint(self, archive: str) -> str:
+        """The fingerprint of a local webcam archive ("" for a generated one)."""
+        return self.archives.get(archive, "")
 
     def traverse_fingerprint(self, dataset: str, traverse: str) -> str:
         """The fingerprint of a local traverse ("" for generated or downloaded datasets)."""
@@ -54,7 +60,28 @@ def check_inputs(config: dict) -> InputState:
     for name, dconf in config["datasets"].items():
         if dconf.get("root"):
             _check_local_dataset(name, dconf, state)
+    for name, wconf in config.get("webcams", {}).items():
+        if wconf.get("root"):
+            files = archive_files(wconf["root"])
+            if not files:
+                raise ConfigError(
+                    f"config key webcams.{name}.root: {wconf['root']} holds no camera folders "
+                    f"with files (expected one folder per camera)"
+                )
+            state.archives[name] = fingerprint(files)
     return state
+
+
+def archive_files(root: str | Path) -> list[tuple[str, int, int]]:
+    """(camera/file, size, mtime_ns) of every non-hidden file in the camera folders of ``root``."""
+    root = Path(root)
+    entries = []
+    for camera in sorted(p for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")):
+        for f in sorted(camera.iterdir()):
+            if f.is_file() and not f.name.startswith("."):
+                st = f.stat()
+                entries.append((f"{camera.name}/{f.name}", st.st_size, st.st_mtime_ns))
+    return entries
 
 
 def _check_local_dataset(name: str, dconf: dict, state: InputState) -> None:

@@ -1,0 +1,278 @@
+"""Benchmark of vprscale.train: training images/s of ``train_one_epoch`` against a bare loop.
+
+    python bench/bench_train.py [--store DIR] [--batch 50] [--iters 10] [--threads N]
+                                [--workers 0,2] [--device cpu|cuda] [--amp] [--channels-last]
+                                [--quick]
+
+Network: ``vprscale.nets.build_network("amosnet", 16)`` (AlexNet-style, 227x227 input) when
+``vprscale.nets`` is importable, else a small AlexNet-shaped net defined here. Rows of the table:
+
+* ``bare loop``: forward, cross-entropy, backward, SGD step over pre-made batches already on the
+  device (the ceiling for this network, batch and device);
+* ``train_one_epoch (tensors)``: ``vprscale.train.train_one_epoch`` fed the same pre-made batches
+  (a list as its loader), with the optimiser and schedule ``train`` builds: its overhead over
+  the bare loop (statistics, scheduler, transfers) is the ratio;
+* ``data loader (W workers)``: ``StoreDataset`` + ``make_loader`` over a curated store (JPEG
+  decode with cv2 + the Caffe transform: random 227 crop + mirror of the 256x256 store images),
+  without training, for each worker count of ``--workers``;
+* ``train_one_epoch (store, W workers)``: the real thing, loader and training together.
+
+Images/s are global (batch x iterations / wall time) after ``--warmup`` iterations. Threads:
+``--threads`` (default: every core) is ``torch.set_num_threads`` of the training process and the
+OpenMP/MKL default; each data-loader worker decodes with one cv2 thread and one torch thread.
+On a small CPU machine the workers compete with the training threads for the same cores, so the
+end-to-end number is below both the loader's and the bare loop's. With ``--store`` an existing
+curated store is read instead of writing a synthetic one (16 classes x 20 images, 256x256).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import tempfile
+import time
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--store", help="an existing curated store (default: write a synthetic one)")
+    p.add_argument("--batch", type=int, default=50, help="batch size (default 50, the paper's)")
+    p.add_argument("--iters", type=int, default=10, help="timed iterations per row")
+    p.add_argument("--warmup", type=int, default=2, help="untimed iterations before each row")
+    p.add_argument("--threads", type=int, default=os.cpu_count(), help="torch threads")
+    p.add_argument("--workers", default="0,2", help="comma-separated data-loader worker counts")
+    p.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
+    p.add_argument("--amp", action="store_true", help="mixed precision (CUDA; bfloat16)")
+    p.add_argument("--channels-last", action="store_true")
+    p.add_argument("--quick", action="store_true", help="batch 16, 3 iterations, 1 warm-up")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    if args.quick:
+        args.batch, args.iters, args.warmup = 16, 3, 1
+    args.workers = [int(w) for w in args.workers.split(",") if w.strip()]
+    return args
+
+
+ARGS = parse_args()
+for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
+    os.environ.setdefault(_var, str(ARGS.threads))
+
+import csv  # noqa: E402
+import json  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+import torch  # noqa: E402
+from torch import nn  # noqa: E402
+
+from vprscale import train as T  # noqa: E402
+from vprscale.io import write_image  # noqa: E402
+
+STORE_SIZE, INPUT_SIZE, N_CLASSES, PER_CLASS = 256, 227, 16, 20
+
+
+class SmallAlexNet(nn.Module):
+    """AlexNet-shaped stand-in (conv1-5 with AlexNet's kernels and strides, narrower, one fc)."""
+
+    def __init__(self, num_classes: int = N_CLASSES):
+        super().__init__()
+        self.conf = {"name": "small_alexnet", "num_classes": num_classes}
+        self.features = nn.Sequential(
+            nn.Conv2d(3, 48, 11, stride=4),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, 2),
+            nn.Conv2d(48, 128, 5, padding=2, groups=2),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, 2),
+            nn.Conv2d(128, 192, 3, padding=1),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(192, 192, 3, padding=1, groups=2),
+            nn.ReLU(inplace=True),
+            nn.Conv2d(192, 128, 3, padding=1, groups=2),
+            nn.ReLU(inplace=True),
+            nn.MaxPool2d(3, 2),
+        )
+        self.fc = nn.Sequential(nn.Flatten(), nn.Dropout(0.5), nn.Linear(128 * 6 * 6, num_classes))
+
+    def forward(self, x):
+        return self.fc(self.features(x))
+
+
+def build_model():
+    try:
+        from vprscale.nets import build_network, train_transform, val_transform
+    except ImportError:
+        return SmallAlexNet(), simple_transform(True), simple_transform(False), "small AlexNet"
+    model = build_network("amosnet", N_CLASSES)
+    return model, train_transform("amosnet"), val_transform("amosnet"), "amosnet"
+
+
+class simple_transform:  # noqa: N801 (used like a function)
+    """Random (or centre) 227 crop + mirror, scaled to about [-1, 1]: a picklable transform."""
+
+    def __init__(self, train: bool):
+        self.train = train
+
+    def __call__(self, img: np.ndarray, rng: np.random.Generator) -> torch.Tensor:
+        m = img.shape[0] - INPUT_SIZE
+        y, x = rng.integers(0, m + 1, 2) if self.train else (m // 2, m // 2)
+        crop = img[y : y + INPUT_SIZE, x : x + INPUT_SIZE]
+        if self.train and rng.random() < 0.5:
+            crop = crop[:, ::-1]
+        return torch.from_numpy(np.ascontiguousarray(crop)).permute(2, 0, 1).float() / 127.5 - 1
+
+
+def write_store(root: Path) -> Path:
+    """A synthetic curated store: N_CLASSES cameras x PER_CLASS noisy 256x256 JPEGs."""
+    rng = np.random.default_rng(0)
+    rows = []
+    for c in range(N_CLASSES):
+        base = rng.integers(0, 256, (8, 8, 3)).repeat(32, 0).repeat(32, 1)
+        for i in range(PER_CLASS):
+            img = np.clip(base + rng.integers(-30, 30, base.shape), 0, 255).astype(np.uint8)
+            rel = f"images/cam{c:02d}/{i:04d}.jpg"
+            write_image(root / rel, img)
+            rows.append([rel, f"cam{c:02d}", c, "val" if i < 2 else "train", "synthetic", ""])
+    with open(root / "manifest.csv", "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(T.MANIFEST_COLUMNS)
+        w.writerows(rows)
+    n_val = 2 * N_CLASSES
+    meta = {"kind": "curated", "size": STORE_SIZE, "n_classes": N_CLASSES}
+    meta |= {"n_train": len(rows) - n_val, "n_val": n_val}
+    (root / "store.json").write_text(json.dumps(meta))
+    return root
+
+
+def sync(device):
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+def bare_loop(model, batches, device, amp_dtype, channels_last):
+    """Forward, loss, backward, step over pre-made on-device batches; images/s after warm-up."""
+    opt = torch.optim.SGD(model.parameters(), lr=0.001, momentum=0.9, weight_decay=0.005)
+    crit = nn.CrossEntropyLoss()
+    fmt = torch.channels_last if channels_last else torch.contiguous_format
+    on_device = [(x.to(device, memory_format=fmt), y.to(device)) for x, y in batches]
+    model.train()
+    t0 = None
+    for i, (x, y) in enumerate(on_device):
+        if i == ARGS.warmup:
+            sync(device)
+            t0 = time.perf_counter()
+        with torch.autocast(device.type, dtype=amp_dtype or torch.float32, enabled=bool(amp_dtype)):
+            loss = crit(model(x), y)
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+    sync(device)
+    return ARGS.iters * ARGS.batch / (time.perf_counter() - t0)
+
+
+def epoch_rate(model, loader, device, conf, amp_dtype, n_iters):
+    """images/s of train_one_epoch over ``loader`` (after a warm-up call)."""
+    opt = T.build_optimizer(model, conf)
+    sched = torch.optim.lr_scheduler.StepLR(opt, conf["lr_step"], conf["gamma"])
+    crit = nn.CrossEntropyLoss()
+    kwargs = dict(amp_dtype=amp_dtype, channels_last=conf["channels_last"])
+    warm, timed = loader
+    T.train_one_epoch(model, crit, opt, sched, warm, device, **kwargs)
+    out = T.train_one_epoch(model, crit, opt, sched, timed, device, **kwargs)
+    assert out["iteration"] == n_iters, out["iteration"]
+    return out["images_per_s"]
+
+
+class EpochView:
+    """One epoch of a loader: sets the sampler's epoch (and start) when iterated."""
+
+    def __init__(self, loader, sampler, epoch, start=None):
+        self.loader, self.sampler, self.epoch, self.start = loader, sampler, epoch, start
+
+    def __iter__(self):
+        self.sampler.set_epoch(self.epoch, self.start)
+        return iter(self.loader)
+
+
+def loader_pair(ds, workers, pin, seed):
+    """One loader over the training stream seen as two epochs: ``warmup`` iterations (which
+    also start the persistent workers), then ``iters`` timed ones."""
+    sampler = T.StreamBatchSampler(len(ds), ARGS.batch, seed, ARGS.iters, 2 * ARGS.iters)
+    loader = T.make_loader(ds, sampler, workers, pin, seed=seed)
+    warm = EpochView(loader, sampler, 0, start=ARGS.iters - min(ARGS.warmup, ARGS.iters))
+    return warm, EpochView(loader, sampler, 1)
+
+
+def loader_rate(ds, workers, pin, seed):
+    warm, timed = loader_pair(ds, workers, pin, seed)
+    for _ in warm:
+        pass
+    t0 = time.perf_counter()
+    n = sum(len(y) for _, y in timed)
+    return n / (time.perf_counter() - t0)
+
+
+def main():
+    torch.set_num_threads(ARGS.threads)
+    device = torch.device(ARGS.device or ("cuda" if torch.cuda.is_available() else "cpu"))
+    amp_dtype = torch.bfloat16 if ARGS.amp and device.type == "cuda" else None
+    if device.type == "cuda":
+        torch.backends.cudnn.benchmark = True
+    conf = T.merge_conf({"batch_size": ARGS.batch, "channels_last": ARGS.channels_last})
+    torch.manual_seed(ARGS.seed)
+    model, train_tf, _, name = build_model()
+    fmt = torch.channels_last if ARGS.channels_last else torch.contiguous_format
+    model.to(device, memory_format=fmt)
+    state = {k: v.clone() for k, v in model.state_dict().items()}
+    gen = torch.Generator().manual_seed(ARGS.seed)
+    batches = [
+        (
+            torch.randn(ARGS.batch, 3, INPUT_SIZE, INPUT_SIZE, generator=gen),
+            torch.randint(0, N_CLASSES, (ARGS.batch,), generator=gen),
+        )
+        for _ in range(ARGS.warmup + ARGS.iters)
+    ]
+    print(
+        f"network {name}, batch {ARGS.batch}, {ARGS.iters} timed iterations after {ARGS.warmup}, "
+        f"device {device}, torch threads {torch.get_num_threads()} of {os.cpu_count()} cores, "
+        f"amp {amp_dtype}, channels_last {ARGS.channels_last}, torch {torch.__version__}",
+        flush=True,
+    )
+    rows = []
+    bare = bare_loop(model, batches, device, amp_dtype, ARGS.channels_last)
+    rows.append(("bare loop (tensors)", bare, 1.0))
+    print(f"  bare loop: {bare:.1f} images/s", flush=True)
+    model.load_state_dict(state)
+    pair = (batches[: ARGS.warmup], batches[ARGS.warmup :])
+    ours = epoch_rate(model, pair, device, conf, amp_dtype, ARGS.iters)
+    rows.append(("train_one_epoch (tensors)", ours, ours / bare))
+    print(f"  train_one_epoch: {ours:.1f} images/s", flush=True)
+
+    with tempfile.TemporaryDirectory() as tmp:
+        store_dir = Path(ARGS.store) if ARGS.store else write_store(Path(tmp))
+        store = T.load_store(store_dir)
+        ds = T.StoreDataset(store, "train", train_tf, ARGS.seed)
+        pin = device.type == "cuda"
+        print(f"  store {store_dir}: {len(ds)} train images {store.size}x{store.size}")
+        for w in ARGS.workers:
+            rate = loader_rate(ds, w, pin, ARGS.seed)
+            rows.append((f"data loader ({w} workers)", rate, rate / bare))
+            print(f"  data loader, {w} workers: {rate:.1f} images/s", flush=True)
+        for w in ARGS.workers:
+            model.load_state_dict(state)
+            pair = loader_pair(ds, w, pin, ARGS.seed)
+            rate = epoch_rate(model, pair, device, conf, amp_dtype, ARGS.iters)
+            rows.append((f"train_one_epoch (store, {w} workers)", rate, rate / bare))
+            print(f"  train_one_epoch on the store, {w} workers: {rate:.1f} images/s", flush=True)
+
+    print()
+    print(f"| {'what':38s} | {'images/s':>9s} | {'x bare':>6s} |")
+    print(f"|{'-' * 40}|{'-' * 11}|{'-' * 8}|")
+    for what, rate, ratio in rows:
+        print(f"| {what:38s} | {rate:9.1f} | {ratio:6.2f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,460 @@
+"""The config's models: which architecture, where its weights come from, and how that is labelled.
+
+A *model* is a named entry of the config's ``models`` section::
+
+    models:
+      amosnet:          {network: amosnet, train_on: synthetic_amos}
+      amosnet_random:   {network: amosnet}                       # the random-init control
+      fractal_caffenet: {network: caffenet, train_on: fractaldb} # formula-driven pre-training
+      hybridnet:        {network: hybridnet, init_from: fractal_caffenet,
+                         init_layers: [conv1, conv2, conv3, conv4, conv5], train_on: synthetic_amos}
+      caffenet:         {network: caffenet, caffemodel: bvlc_reference_caffenet}
+
+Its weights are, in this order: a ``caffemodel`` (a registry name from :data:`WEIGHT_FILES`,
+downloaded into ``resources/weights/``, or a path), else the layers ``init_layers`` of another
+model ``init_from`` over a seeded random initialisation, else the seeded random initialisation
+alone; then, with ``train_on`` (a webcam archive, curated, or a fractal store), training.
+
+Every model file is ``results/models/{model}/model.pt``; the ``weights`` column of the tables
+says where its weights came from (:func:`weights_label`): ``random-init``,
+``caffe:bvlc_reference_caffenet``, ``fractal-pretrain`` (trained on a fractal store),
+``trained:synthetic_amos`` (trained from random on that archive), and ``+`` joins an
+initialisation and a training, e.g. ``fractal-pretrain+trained:synthetic_amos`` — so an offline
+stand-in is never passed off as real ImageNet weights.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from vprscale.datasets.index import files_fingerprint
+from vprscale.datasets.registry import Download
+from vprscale.io import save_json
+from vprscale.log import logger
+
+# Published weights, by name (resources/weights/{name}.caffemodel). sha1 is the publisher's
+# where it is known (BVLC's model zoo lists it); the others are logged when downloaded.
+WEIGHT_FILES: dict[str, dict[str, Any]] = {
+    "bvlc_reference_caffenet": {
+        "network": "caffenet",
+        "download": Download(
+            "http://dl.caffe.berkeleyvision.org/bvlc_reference_caffenet.caffemodel",
+            "bvlc_reference_caffenet.caffemodel",
+        ),
+        "sha1": "4c8d77deb20ea792f84eb5e6d0a11ca0a8660a46",
+        "manual": "the BVLC reference CaffeNet from the Caffe model zoo "
+        "(models/bvlc_reference_caffenet)",
+    },
+    "places205_alexnet": {
+        "network": "placenet",
+        "download": Download(
+            "http://places.csail.mit.edu/model/placesCNN_upgraded.tar.gz",
+            "placesCNN_upgraded.tar.gz",
+        ),
+        "member": "places205CNN_iter_300000_upgraded.caffemodel",
+        "sha1": None,
+        "manual": "the Places205-AlexNet of Zhou et al. (NIPS 2014), placesCNN_upgraded.tar.gz "
+        "with places205CNN_iter_300000_upgraded.caffemodel",
+    },
+}
+
+
+@dataclass(frozen=True)
+class ModelSpec:
+    """One ``models`` entry, resolved."""
+
+    name: str
+    network: str
+    seed: int = 0
+    input_size: int = 227
+    num_classes: int | None = None
+    caffemodel: str | None = None
+    init_from: str | None = None
+    init_layers: tuple[str, ...] = ()
+    train_on: str | None = None
+
+    @property
+    def trained(self) -> bool:
+        return self.train_on is not None
+
+
+def model_spec(name: str, conf: dict) -> ModelSpec:
+    return ModelSpec(
+        name=name,
+        network=conf["network"],
+        seed=int(conf.get("seed", 0)),
+        input_size=int(conf.get("input_size", 227)),
+        num_classes=conf.get("num_classes"),
+        caffemodel=conf.get("caffemodel"),
+        init_from=conf.get("init_from"),
+        init_layers=tuple(conf.get("init_layers") or ()),
+        train_on=conf.get("train_on"),
+    )
+
+
+def model_specs(config: dict) -> dict[str, ModelSpec]:
+    return {name: model_spec(name, conf) for name, conf in config.get("models", {}).items()}
+
+
+def caffemodel_path(value: str, resources: str | Path = "resources") -> Path:
+    """A ``caffemodel`` value: a registry name (downloaded into resources/weights/) or a path."""
+    if value in WEIGHT_FILES:
+        return Path(resources) / "weights" / f"{value}.caffemodel"
+    return Path(value)
+
+
+def weights_label(config: dict, name: str, _seen: tuple[str, ...] = ()) -> str:
+    """Where the weights of model ``name`` come from, for the ``weights`` column (see module)."""
+    specs = model_specs(config)
+    if name in _seen:
+        raise ValueError(f"models.{name}: init_from forms a cycle ({' -> '.join((*_seen, name))})")
+    spec = specs[name]
+    if spec.caffemodel:
+        base = f"caffe:{Path(spec.caffemodel).stem}"
+    elif spec.init_from:
+        base = weights_label(config, spec.init_from, (*_seen, name))
+    else:
+        base = "random-init"
+    if not spec.train_on:
+        return base
+    fractal = spec.train_on in config.get("fractals", {})
+    step = "fractal-pretrain" if fractal else f"trained:{spec.train_on}"
+    return step if base == "random-init" else f"{base}+{step}"
+
+
+def check_models(config: dict) -> None:
+    """Semantic checks of the ``models`` and ``cnn`` sections; raise ValueError naming the key."""
+    from vprscale.nets import NETWORKS, network_layers
+
+    specs = model_specs(config)
+    stores = set(config.get("webcams", {})) | set(config.get("fractals", {}))
+    for name, spec in specs.items():
+        key = f"models.{name}"
+        if spec.network not in NETWORKS:
+            raise ValueError(
+                f"config key {key}.network: unknown network {spec.network!r}; expected one of "
+                f"{', '.join(NETWORKS)}"
+            )
+        if spec.caffemodel and spec.init_from:
+            raise ValueError(f"config key {key}: give caffemodel or init_from, not both")
+        if spec.caffemodel and spec.caffemodel not in WEIGHT_FILES:
+            if not Path(spec.caffemodel).is_file():
+                raise ValueError(
+                    f"config key {key}.caffemodel: {spec.caffemodel!r} is neither a known weight "
+                    f"file ({', '.join(WEIGHT_FILES)}) nor an existing .caffemodel file"
+                )
+        if spec.init_from is not None:
+            if spec.init_from not in specs:
+                raise ValueError(
+                    f"config key {key}.init_from: unknown model {spec.init_from!r}; expected one "
+                    f"of {', '.join(specs)}"
+                )
+            if not spec.init_layers:
+                raise ValueError(f"config key {key}.init_layers: name the layers to copy")
+            known = set(_all_layers(spec.network)) & set(_all_layers(specs[spec.init_from].network))
+            bad = [layer for layer in spec.init_layers if layer not in known]
+            if bad:
+                raise ValueError(
+                    f"config key {key}.init_layers: {', '.join(bad)} not in both {spec.network} "
+                    f"and {specs[spec.init_from].network}"
+                )
+        if spec.train_on is not None and spec.train_on not in stores:
+            raise ValueError(
+                f"config key {key}.train_on: {spec.train_on!r} is neither a webcam archive "
+                f"(webcams:) nor a fractal store (fractals:); expected one of "
+                f"{', '.join(sorted(stores)) or '(none configured)'}"
+            )
+        weights_label(config, name)  # cycles
+    cnn = config.get("cnn", {})
+    for name in cnn.get("models") or []:
+        if name not in specs:
+            raise ValueError(
+                f"config key cnn.models: unknown model {name!r}; expected one of "
+                f"{', '.join(specs) or '(none configured)'}"
+            )
+    for name in cnn_models(config):
+        layers = cnn.get("layers")
+        if layers:
+            available = network_layers(specs[name].network)
+            missing = [x for x in layers if x not in available and x not in _PAPER_ALIASES]
+            if missing:
+                raise ValueError(
+                    f"config key cnn.layers: {', '.join(missing)} not a layer of "
+                    f"{specs[name].network} (model {name}); its layers: {', '.join(available)}"
+                )
+
+
+# The paper's "Conv6" column is fc6 for CaffeNet/PlaceNet, which have no conv6.
+_PAPER_ALIASES = {"conv6": "fc6", "fc6": "conv6"}
+
+
+def _all_layers(network: str) -> list[str]:
+    from vprscale.nets import get_network_spec
+    from vprscale.nets.alexnet import FC, Conv
+
+    return [x.name for x in get_network_spec(network).layers if isinstance(x, Conv | FC)]
+
+
+def cnn_models(config: dict) -> list[str]:
+    """The models whose features are extracted and matched (``cnn.models``, default all)."""
+    names = config.get("cnn", {}).get("models")
+    return list(names) if names else list(config.get("models", {}))
+
+
+def cnn_layers(config: dict, model: str) -> list[str]:
+    """The layers of ``model`` that are extracted and matched, in network order.
+
+    ``cnn.layers`` (default: all of the network's, :func:`vprscale.nets.network_layers`) is read
+    through the paper's naming: ``conv6`` on CaffeNet/PlaceNet means ``fc6`` and vice versa.
+    """
+    from vprscale.nets import network_layers
+
+    available = network_layers(model_specs(config)[model].network)
+    wanted = config.get("cnn", {}).get("layers")
+    if not wanted:
+        return available
+    chosen = set()
+    for layer in wanted:
+        if layer in available:
+            chosen.add(layer)
+        elif _PAPER_ALIASES.get(layer) in available:
+            chosen.add(_PAPER_ALIASES[layer])
+    return [x for x in available if x in chosen]
+
+
+# ---- model files -------------------------------------------------------------------------------
+def _meta(config: dict, name: str, num_classes: int) -> dict:
+    spec = model_specs(config)[name]
+    return {
+        "model": name,
+        "network": spec.network,
+        "num_classes": int(num_classes),
+        "input_size": spec.input_size,
+        "weights": weights_label(config, name),
+    }
+
+
+def save_model(path: str | Path, model, meta: dict) -> None:
+    """Write ``results/models/{model}/model.pt``: the state dict and what it is, atomically."""
+    import torch
+
+    from vprscale.io import atomic_path
+
+    with atomic_path(path) as tmp:
+        torch.save({"state_dict": model.state_dict(), "meta": meta}, tmp)
+
+
+def load_model(path: str | Path):
+    """The network of a model file and its meta (``network``, ``num_classes``, ``input_size``).
+
+    Reads the files :func:`save_model` writes and those :func:`vprscale.train.train` writes
+    (``state_dict`` with the network's ``conf``); refuses a state dict that does not fit the
+    architecture, naming the layer, both shapes and the file.
+    """
+    import torch
+
+    from vprscale.nets import build_network, check_checkpoint_fits
+
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"model file not found: {path}")
+    data = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(data, dict) or "state_dict" not in data:
+        raise ValueError(f"{path}: not a model file (no 'state_dict')")
+    meta = dict(data.get("meta") or {})
+    conf = data.get("conf") or data.get("model_conf") or {}
+    if not meta and conf:
+        meta = {
+            "network": conf.get("name") or conf.get("network"),
+            "num_classes": conf.get("num_classes"),
+            "input_size": conf.get("input_size", 227),
+        }
+    for key in ("network", "num_classes", "input_size"):
+        if meta.get(key) is None:
+            raise ValueError(f"{path}: the model file does not say its {key}")
+    model = build_network(
+        meta["network"], num_classes=int(meta["num_classes"]), input_size=int(meta["input_size"])
+    )
+    check_checkpoint_fits(model, data["state_dict"], path)
+    model.load_state_dict(data["state_dict"])
+    return model, meta
+
+
+def initial_model(
+    config: dict,
+    name: str,
+    num_classes: int | None = None,
+    init_file: str | Path | None = None,
+    caffemodel: str | Path | None = None,
+):
+    """Model ``name`` with its initial weights (see the module docstring), before any training.
+
+    The random initialisation is seeded by ``models.<name>.seed``; ``init_file`` is the model
+    file of ``init_from`` (its ``init_layers`` are copied, shapes checked); ``caffemodel`` a
+    ``.caffemodel`` loaded whole (for a trained model: every layer but fc8 when the class count
+    differs).
+    """
+    import torch
+
+    from vprscale.nets import NETWORKS, build_network
+    from vprscale.nets.caffemodel import load_caffe_weights, read_caffemodel
+
+    spec = model_specs(config)[name]
+    n = num_classes or spec.num_classes or NETWORKS[spec.network].num_classes
+    torch.manual_seed(spec.seed)
+    model = build_network(spec.network, num_classes=n, input_size=spec.input_size)
+    if caffemodel is not None:
+        blobs = read_caffemodel(caffemodel)
+        aliases = {v: k for k, v in getattr(model, "caffe_names", {}).items()}
+        layers = [aliases.get(k, k) for k in blobs if aliases.get(k, k) in model.param_layers()]
+        fc8 = blobs.get("fc8") or blobs.get(getattr(model, "caffe_names", {}).get("fc8", ""))
+        if fc8 and len(fc8) > 1 and fc8[1].size != n:  # the bias length is the class count
+            layers = [x for x in layers if x != "fc8"]
+        loaded = load_caffe_weights(model, caffemodel, layers=layers)
+        logger.info("model %s: loaded %s from %s", name, ", ".join(loaded), caffemodel)
+    elif init_file is not None:
+        source, source_meta = load_model(init_file)
+        own, theirs = dict(model.named_children()), dict(source.named_children())
+        for layer in spec.init_layers:
+            a, b = own[layer].state_dict(), theirs[layer].state_dict()
+            for key, value in b.items():
+                if a[key].shape != value.shape:
+                    raise ValueError(
+                        f"models.{name}.init_layers: {layer}.{key} has shape "
+                        f"{tuple(a[key].shape)} here but {tuple(value.shape)} in {init_file}"
+                    )
+            own[layer].load_state_dict(b)
+        logger.info(
+            "model %s: %s from %s (%s)",
+            name,
+            ", ".join(spec.init_layers),
+            init_file,
+            source_meta.get("weights", ""),
+        )
+    return model
+
+
+def init_stage(
+    config: dict,
+    name: str,
+    output: str | Path,
+    init_file: str | Path | None = None,
+    caffemodel: str | Path | None = None,
+) -> dict:
+    """Write the model file of a model that is not trained (a control, or published weights)."""
+    model = initial_model(config, name, None, init_file, caffemodel)
+    n = model.fc8.out_features
+    meta = _meta(config, name, n)
+    logger.info("model %s: %s, %d classes, weights %s", name, meta["network"], n, meta["weights"])
+    save_model(output, model, meta)
+    return meta
+
+
+def train_stage(
+    config: dict,
+    name: str,
+    store: str | Path,
+    out_dir: str | Path,
+    init_file: str | Path | None = None,
+    caffemodel: str | Path | None = None,
+    threads: int = 1,
+) -> dict:
+    """Train model ``name`` on its curated store (:func:`vprscale.train.train`).
+
+    ``out_dir/model.pt`` is written last. A ``checkpoint.pt`` left by a killed run with the same
+    settings is resumed; one written with other settings (the job reran because they changed) is
+    moved aside to ``checkpoint.pt.stale`` and training starts afresh.
+    """
+    import torch
+
+    from vprscale.nets.preprocess import train_transform, val_transform
+    from vprscale.train import load_store, merge_conf, resume_conflicts, train
+
+    torch.set_num_threads(max(1, threads))
+    store_dir = Path(store).parent
+    n_classes = load_store(store_dir).n_classes
+    model = initial_model(config, name, n_classes, init_file, caffemodel)
+    spec = model_specs(config)[name]
+    conf = merge_conf({**config.get("train", {}), **config["models"][name].get("train", {})})
+    checkpoint = Path(out_dir) / "checkpoint.pt"
+    # what the run starts from: a checkpoint of another store or initial weights is stale too
+    inputs = {
+        "files": files_fingerprint([p for p in (store, init_file, caffemodel) if p]),
+        "model": {k: v for k, v in config["models"][name].items() if k != "train"},
+    }
+    inputs_file = Path(out_dir) / "train_inputs.json"
+    same_inputs = inputs_file.is_file() and json.loads(inputs_file.read_text()) == inputs
+    if checkpoint.is_file():
+        saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
+        bad = resume_conflicts(saved.get("conf", {}), conf) + ([] if same_inputs else ["inputs"])
+        if bad:
+            stale = checkpoint.with_name("checkpoint.pt.stale")
+            checkpoint.replace(stale)
+            logger.warning(
+                "%s was written with other settings (%s): moved aside to %s, training afresh",
+                checkpoint,
+                ", ".join(bad),
+                stale,
+            )
+    save_json(inputs_file, inputs)
+    logger.info(
+        "training %s (%s, weights %s) on %s: %d classes",
+        name,
+        spec.network,
+        weights_label(config, name),
+        store_dir,
+        n_classes,
+    )
+    return train(
+        conf,
+        model,
+        store_dir,
+        out_dir,
+        train_transform(spec.network, spec.input_size),
+        val_transform(spec.network, spec.input_size),
+        num_workers=max(0, threads - 1),
+    )
+
+
+def download_weights(name: str, output: str | Path) -> Path:
+    """Fetch a published ``.caffemodel`` (:data:`WEIGHT_FILES`) into ``output``, checksummed."""
+    import hashlib
+    import shutil
+    import tarfile
+
+    from vprscale.datasets.download import fetch
+
+    entry = WEIGHT_FILES[name]
+    output = Path(output)
+    cache = output.parent / ".download"
+    cache.mkdir(parents=True, exist_ok=True)
+    archive = fetch(
+        entry["download"], cache, "models.<name>.caffemodel (a local path)", entry["manual"]
+    )
+    member = entry.get("member")
+    from vprscale.io import atomic_path
+
+    with atomic_path(output) as tmp:
+        if member:
+            with tarfile.open(archive) as tf:
+                found = [m for m in tf.getmembers() if Path(m.name).name == member]
+                if not found:
+                    raise ValueError(f"{archive}: no {member} in the archive")
+                with tf.extractfile(found[0]) as src, open(tmp, "wb") as dst:
+                    shutil.copyfileobj(src, dst)
+        else:
+            shutil.copyfile(archive, tmp)
+        if entry.get("sha1"):
+            digest = hashlib.sha1(Path(tmp).read_bytes()).hexdigest()
+            if digest != entry["sha1"]:
+                bad = archive.with_name(archive.name + ".bad")
+                archive.replace(bad)
+                raise ValueError(
+                    f"{archive}: sha1 {digest}, expected {entry['sha1']}; moved it aside to {bad} "
+                    f"(a rerun downloads it again). Fetch {entry['download'].url} by hand and "
+                    f"place it at {archive}, or set models.<name>.caffemodel to a local copy"
+                )
+    return output

@@ -1,0 +1,67 @@
+"""The networks: AMOSNet, HybridNet, CaffeNet and PlaceNet, Caffe weights, Caffe preprocessing.
+
+- :mod:`vprscale.nets.alexnet`: the architectures (one layer list per family, Caffe layer names),
+  the registry :data:`NETWORKS`, :func:`build_network`, :func:`network_layers`,
+  :func:`extract_features` (every requested layer from one forward pass) and
+  :func:`check_checkpoint_fits`;
+- :mod:`vprscale.nets.caffemodel`: ``.caffemodel`` files read without Caffe or protobuf
+  (:func:`read_caffemodel`, :func:`load_caffe_weights`);
+- :mod:`vprscale.nets.preprocess`: uint8 RGB images to Caffe inputs (BGR, 0-255, mean
+  subtracted, 256x256, crop).
+"""
+
+from vprscale.nets.alexnet import (
+    IMAGENET_MEAN_BGR,
+    NETWORKS,
+    PAPER_LAYER_NAME,
+    PLACES205_MEAN_BGR,
+    AlexNetStyle,
+    NetworkSpec,
+    build_network,
+    check_checkpoint_fits,
+    extract_features,
+    get_network_spec,
+    network_layers,
+    network_mean,
+    paper_layer_name,
+)
+from vprscale.nets.caffemodel import (
+    CaffeModelError,
+    load_caffe_weights,
+    read_blobproto,
+    read_caffemodel,
+)
+from vprscale.nets.preprocess import (
+    CAFFE_MEAN_BGR,
+    CaffeTransform,
+    preprocess,
+    preprocess_batch,
+    train_transform,
+    val_transform,
+)
+
+__all__ = [
+    "CAFFE_MEAN_BGR",
+    "IMAGENET_MEAN_BGR",
+    "NETWORKS",
+    "PAPER_LAYER_NAME",
+    "PLACES205_MEAN_BGR",
+    "AlexNetStyle",
+    "CaffeModelError",
+    "CaffeTransform",
+    "NetworkSpec",
+    "build_network",
+    "check_checkpoint_fits",
+    "extract_features",
+    "get_network_spec",
+    "load_caffe_weights",
+    "network_layers",
+    "network_mean",
+    "paper_layer_name",
+    "preprocess",
+    "preprocess_batch",
+    "read_blobproto",
+    "read_caffemodel",
+    "train_transform",
+    "val_transform",
+]

@@ -1,0 +1,206 @@
+"""Caffe's input preprocessing for the AlexNet-style networks, on uint8 RGB images.
+
+What Caffe does for these networks (``convert_imageset --resize_height 256 --resize_width 256``,
+then the data layer's ``transform_param { crop_size: 227 mean_file/mean_value mirror }``), and so
+what we do, per image (uint8 RGB (H, W, 3), as :func:`vprscale.io.read_image` returns it):
+
+1. resize to 256x256 with bilinear interpolation (``cv2.INTER_LINEAR``, OpenCV's and so
+   convert_imageset's default; the aspect ratio is not kept). An image that is already 256x256 is
+   used as it is: curated stores are resized once at curation, and workers must not resize again;
+2. crop ``input_size`` x ``input_size`` (227): the centre for evaluation and feature extraction
+   (offset ``(256 - 227) // 2`` = 14, as Caffe's TEST phase), a uniformly random position for
+   training;
+3. channels to B, G, R, values as float 0-255, the mean subtracted: per channel (the ImageNet mean
+   :data:`CAFFE_MEAN_BGR` by default, or each network's, :func:`vprscale.nets.network_mean`), or a
+   (3, 256, 256) B, G, R mean image (a ``.binaryproto`` mean file read with
+   :func:`vprscale.nets.caffemodel.read_blobproto`, or the authors' ``amosnet_mean.npy``), cropped
+   at the same place as the image, as Caffe's ``mean_file`` is;
+4. for training, a random horizontal mirror (after the mean, as Caffe mirrors);
+5. a (3, input_size, input_size) float32 tensor (a batch: (N, 3, s, s)).
+
+Random draws (crop row, crop column, mirror, in that order, like Caffe's DataTransformer) come
+from a passed :class:`numpy.random.Generator` or :class:`torch.Generator`, so the same seed gives
+the same crops; without one they come from torch's global generator, which a DataLoader seeds per
+worker from the main process's seed.
+
+The crop, channel swap and mean are applied to the 227x227 crop only, never to the whole image.
+pycaffe's ``caffe.io.Transformer`` (used by VPR-Bench's scripts) instead resizes straight to the
+network input (227x227, no crop) with skimage's bilinear resize; the difference is the 256/crop
+step, which is what the networks were trained with.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from vprscale.nets.alexnet import IMAGENET_MEAN_BGR, PLACES205_MEAN_BGR, network_mean
+
+__all__ = [
+    "CAFFE_MEAN_BGR",
+    "PLACES205_MEAN_BGR",
+    "RESIZE",
+    "CaffeTransform",
+    "preprocess",
+    "preprocess_batch",
+    "resize_for_caffe",
+    "train_transform",
+    "val_transform",
+]
+
+CAFFE_MEAN_BGR = IMAGENET_MEAN_BGR  # B, G, R = 104.00699, 116.66877, 122.67892
+RESIZE = 256
+
+Rng = np.random.Generator | torch.Generator | None
+
+
+def _check_image(image: np.ndarray) -> np.ndarray:
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 3:
+        raise ValueError(
+            f"expected a uint8 RGB image (H, W, 3), got {image.dtype} of shape {image.shape}"
+        )
+    return image
+
+
+def resize_for_caffe(image: np.ndarray, size: int = RESIZE) -> np.ndarray:
+    """``image`` (uint8 (H, W, 3)) resized to ``size`` x ``size`` bilinearly; as is if it is."""
+    image = _check_image(image)
+    if image.shape[:2] == (size, size):
+        return image
+    import cv2
+
+    return cv2.resize(image, (size, size), interpolation=cv2.INTER_LINEAR)
+
+
+def _mean_array(mean, size: int) -> np.ndarray:
+    """The mean as float32 (3, 1, 1) or (3, size, size)."""
+    m = np.asarray(mean, dtype=np.float32)
+    if m.shape == (3,):
+        return m.reshape(3, 1, 1)
+    if m.shape == (1, 3, size, size):
+        m = m[0]
+    if m.shape == (3, size, size):
+        return m
+    raise ValueError(
+        f"mean must be 3 values (B, G, R) or a (3, {size}, {size}) B, G, R mean image, "
+        f"got shape {m.shape}"
+    )
+
+
+def _randint(rng: Rng, high: int) -> int:
+    """A uniform integer in [0, high)."""
+    if isinstance(rng, np.random.Generator):
+        return int(rng.integers(high))
+    if rng is None or isinstance(rng, torch.Generator):
+        return int(torch.randint(high, (1,), generator=rng).item())
+    raise TypeError(
+        f"rng must be a numpy.random.Generator or a torch.Generator, got {type(rng).__name__}"
+    )
+
+
+def _preprocess_into(
+    out: np.ndarray,
+    image: np.ndarray,
+    input_size: int,
+    mean: np.ndarray,
+    resize: int,
+    train: bool,
+    rng: Rng,
+) -> None:
+    img = resize_for_caffe(image, resize)
+    s = input_size
+    if s > resize:
+        raise ValueError(f"input_size {s} is larger than the resized image ({resize}x{resize})")
+    if train:
+        y, x = _randint(rng, resize - s + 1), _randint(rng, resize - s + 1)
+        mirror = bool(_randint(rng, 2))
+    else:
+        y = x = (resize - s) // 2
+        mirror = False
+    crop = img[y : y + s, x : x + s, ::-1]  # RGB -> BGR
+    m = mean if mean.shape[1] == 1 else mean[:, y : y + s, x : x + s]
+    if mirror:  # mirror image and mean alike == subtract, then mirror (Caffe's order)
+        crop, m = crop[:, ::-1], m[:, :, ::-1]
+    out[...] = crop.transpose(2, 0, 1)
+    out -= m
+
+
+def preprocess(
+    image: np.ndarray,
+    input_size: int = 227,
+    mean=CAFFE_MEAN_BGR,
+    *,
+    train: bool = False,
+    rng: Rng = None,
+    resize: int = RESIZE,
+) -> torch.Tensor:
+    """One uint8 RGB (H, W, 3) image -> a Caffe input (3, input_size, input_size) float32.
+
+    ``train=False``: centre crop; ``train=True``: random crop and random mirror drawn from
+    ``rng`` (see the module docstring).
+    """
+    out = np.empty((3, input_size, input_size), np.float32)
+    _preprocess_into(out, image, input_size, _mean_array(mean, resize), resize, train, rng)
+    return torch.from_numpy(out)
+
+
+def preprocess_batch(
+    images: Sequence[np.ndarray],
+    network: str | None = None,
+    input_size: int = 227,
+    mean=None,
+    *,
+    train: bool = False,
+    rng: Rng = None,
+    resize: int = RESIZE,
+) -> torch.Tensor:
+    """Several images -> one batch (N, 3, input_size, input_size) float32.
+
+    The mean is ``mean`` if given, else the registered mean of ``network``, else
+    :data:`CAFFE_MEAN_BGR`.
+    """
+    if mean is None:
+        mean = network_mean(network) if network is not None else CAFFE_MEAN_BGR
+    m = _mean_array(mean, resize)
+    out = np.empty((len(images), 3, input_size, input_size), np.float32)
+    for i, image in enumerate(images):
+        _preprocess_into(out[i], image, input_size, m, resize, train, rng)
+    return torch.from_numpy(out)
+
+
+@dataclass(frozen=True)
+class CaffeTransform:
+    """A picklable per-image transform for a Dataset: ``t(image, rng=None) -> (3, s, s)``."""
+
+    input_size: int = 227
+    mean: tuple[float, float, float] = CAFFE_MEAN_BGR
+    train: bool = False
+    resize: int = RESIZE
+
+    def __call__(self, image: np.ndarray, rng: Rng = None) -> torch.Tensor:
+        return preprocess(
+            image, self.input_size, self.mean, train=self.train, rng=rng, resize=self.resize
+        )
+
+
+def resize_for(input_size: int) -> int:
+    """The resize side that keeps Caffe's crop ratio 227/256 for a crop of ``input_size``."""
+    return RESIZE if input_size == 227 else int(round(input_size * RESIZE / 227))
+
+
+def train_transform(
+    network: str, input_size: int = 227, resize: int | None = None
+) -> CaffeTransform:
+    """Random crop + mirror with the mean of ``network`` (training); resize: :func:`resize_for`."""
+    size = resize or resize_for(input_size)
+    return CaffeTransform(input_size, tuple(network_mean(network)), train=True, resize=size)
+
+
+def val_transform(network: str, input_size: int = 227, resize: int | None = None) -> CaffeTransform:
+    """Centre crop with ``network``'s mean (validation, feature extraction)."""
+    size = resize or resize_for(input_size)
+    return CaffeTransform(input_size, tuple(network_mean(network)), train=False, resize=size)

@@ -1,0 +1,16 @@
+"""Initial weights of a model that is not trained (vprscale.models.init_stage)."""
+
+from vprscale.log import run_logged
+from vprscale.models import init_stage
+
+sm = snakemake  # noqa: F821
+inputs = dict(sm.input.items())
+run_logged(
+    sm.log[0],
+    init_stage,
+    sm.config,
+    sm.wildcards.model,
+    sm.output[0],
+    inputs.get("init"),
+    inputs.get("caffemodel"),
+)
