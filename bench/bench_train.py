@@ -2,7 +2,7 @@
 
     python bench/bench_train.py [--store DIR] [--batch 50] [--iters 10] [--threads N]
                                 [--workers 0,2] [--device cpu|cuda] [--amp] [--channels-last]
-                                [--quick]
+                                [--repeats 3] [--quick]
 
 Network: ``vprscale.nets.build_network("amosnet", 16)`` (AlexNet-style, 227x227 input) when
 ``vprscale.nets`` is importable, else a small AlexNet-shaped net defined here. Rows of the table:
@@ -17,7 +17,9 @@ Network: ``vprscale.nets.build_network("amosnet", 16)`` (AlexNet-style, 227x227 
   without training, for each worker count of ``--workers``;
 * ``train_one_epoch (store, W workers)``: the real thing, loader and training together.
 
-Images/s are global (batch x iterations / wall time) after ``--warmup`` iterations. Threads:
+Images/s are global (batch x iterations / wall time) after ``--warmup`` iterations; the bare loop
+and ``train_one_epoch`` run in ``--repeats`` interleaved rounds and the best of each is shown, so
+that a busy machine (the load average is printed) does not favour one. Threads:
 ``--threads`` (default: every core) is ``torch.set_num_threads`` of the training process and the
 OpenMP/MKL default; each data-loader worker decodes with one cv2 thread and one torch thread.
 On a small CPU machine the workers compete with the training threads for the same cores, so the
@@ -45,11 +47,14 @@ def parse_args(argv=None):
     p.add_argument("--device", default=None, help="cpu or cuda (default: cuda if available)")
     p.add_argument("--amp", action="store_true", help="mixed precision (CUDA; bfloat16)")
     p.add_argument("--channels-last", action="store_true")
-    p.add_argument("--quick", action="store_true", help="batch 16, 3 iterations, 1 warm-up")
+    p.add_argument("--repeats", type=int, default=3, help="rounds of bare loop vs ours (best)")
+    p.add_argument(
+        "--quick", action="store_true", help="batch 16, 3 iterations, 1 warm-up, 2 rounds"
+    )
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     if args.quick:
-        args.batch, args.iters, args.warmup = 16, 3, 1
+        args.batch, args.iters, args.warmup, args.repeats = 16, 3, 1, 2
     args.workers = [int(w) for w in args.workers.split(",") if w.strip()]
     return args
 
@@ -236,18 +241,26 @@ def main():
     print(
         f"network {name}, batch {ARGS.batch}, {ARGS.iters} timed iterations after {ARGS.warmup}, "
         f"device {device}, torch threads {torch.get_num_threads()} of {os.cpu_count()} cores, "
-        f"amp {amp_dtype}, channels_last {ARGS.channels_last}, torch {torch.__version__}",
+        f"amp {amp_dtype}, channels_last {ARGS.channels_last}, torch {torch.__version__}, "
+        f"load average {os.getloadavg()[0]:.1f}",
         flush=True,
     )
     rows = []
-    bare = bare_loop(model, batches, device, amp_dtype, ARGS.channels_last)
-    rows.append(("bare loop (tensors)", bare, 1.0))
-    print(f"  bare loop: {bare:.1f} images/s", flush=True)
-    model.load_state_dict(state)
     pair = (batches[: ARGS.warmup], batches[ARGS.warmup :])
-    ours = epoch_rate(model, pair, device, conf, amp_dtype, ARGS.iters)
+    bare_rates, ours_rates = [], []
+    for r in range(ARGS.repeats):  # interleaved, best of each: fair on a busy machine
+        model.load_state_dict(state)
+        bare_rates.append(bare_loop(model, batches, device, amp_dtype, ARGS.channels_last))
+        model.load_state_dict(state)
+        ours_rates.append(epoch_rate(model, pair, device, conf, amp_dtype, ARGS.iters))
+        print(
+            f"  round {r + 1}: bare loop {bare_rates[-1]:.1f}, train_one_epoch "
+            f"{ours_rates[-1]:.1f} images/s",
+            flush=True,
+        )
+    bare, ours = max(bare_rates), max(ours_rates)
+    rows.append(("bare loop (tensors)", bare, 1.0))
     rows.append(("train_one_epoch (tensors)", ours, ours / bare))
-    print(f"  train_one_epoch: {ours:.1f} images/s", flush=True)
 
     with tempfile.TemporaryDirectory() as tmp:
         store_dir = Path(ARGS.store) if ARGS.store else write_store(Path(tmp))
@@ -266,6 +279,7 @@ def main():
             rows.append((f"train_one_epoch (store, {w} workers)", rate, rate / bare))
             print(f"  train_one_epoch on the store, {w} workers: {rate:.1f} images/s", flush=True)
 
+    print(f"load average {os.getloadavg()[0]:.1f}")
     print()
     print(f"| {'what':38s} | {'images/s':>9s} | {'x bare':>6s} |")
     print(f"|{'-' * 40}|{'-' * 11}|{'-' * 8}|")

@@ -232,7 +232,7 @@ definitions:
     type: object
     additionalProperties: false
     properties:
-      seed: {description: Random seed (same seed = byte-identical images)., type: integer, minimum: 0, default: 0}
+      seed: {description: "Random seed (same seed = byte-identical images); below 2**31, apart from the webcam archive's worlds.", type: integer, minimum: 0, maximum: 2147483647, default: 0}
       n_frames: {description: Frames per traverse., type: integer, minimum: 1, default: 150}
       frame_spacing_m: {description: Metres travelled between frames., type: number, exclusiveMinimum: 0, default: 3.0}
       image_size: {$ref: "#/definitions/image_size", default: [256, 192]}

@@ -394,11 +394,15 @@ def generate_fractal_store(
     """Generate a FractalDB-style curated store under ``out_dir``; return its ``store.json``.
 
     Class ``k`` (named ``fractal_{k:04d}``) is the first random IFS of its own seeded stream
-    whose chaos-game cloud fills at least ``min_fill`` of a ``fill_grid`` x ``fill_grid`` grid
-    over its bounding box (:func:`search_class`). Its ``images_per_class + val_per_class``
-    instances (:func:`render_instance`) are ``n_points``-point renderings of the IFS with one
-    parameter scaled by a weight in ``weight_range``, a random flip (``flip``) and grey or random
-    colour (``colour``) on black; the last ``val_per_class`` of each class are the val split.
+    whose chaos-game cloud of ``FILL_POINTS`` points fills at least ``min_fill`` of a
+    ``fill_grid`` x ``fill_grid`` grid over its bounding box (:func:`search_class`). Its
+    ``images_per_class + val_per_class`` instances (:func:`render_instance`) are
+    ``n_points``-point renderings of the IFS with one parameter scaled by a weight in
+    ``weight_range`` (the perturbed IFS passing ``min_fill`` too; weight 1 where no draw did),
+    a random flip (``flip``) and grey or random colour (``colour``) on black; the last
+    ``val_per_class`` of each class are the val split. Image density goes with
+    ``n_points / size**2``: the default, 100,000 points drawn at 512 x 512 and averaged down
+    to 256, is FractalDB's 100,000 points on 512 x 512 (its training crops 224 of them).
 
     Configuration (merged over :data:`DEFAULT_FRACTAL_CONF`): ``seed``, ``n_classes``,
     ``images_per_class`` (train), ``val_per_class``, ``size`` (side in pixels), ``n_points``,

@@ -30,6 +30,9 @@ DEFAULT_ROUTE_CONF: dict[str, Any] = {
     },
 }
 TRAVERSE_KEYS = ("condition", "lateral_offset_m")
+# The route's world is World.generate(seed): seeds stay below 2**31, apart from the webcam
+# archive's worlds (vprscale.synthetic.webcams.WORLD_SEED_OFFSET).
+MAX_SEED = 2**31 - 1
 VEHICLE_SPEED_MPS = 10.0
 MAX_JITTER_PX = 2.0
 
@@ -42,6 +45,8 @@ def resolve_route_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     """
     resolved = merge_defaults(DEFAULT_ROUTE_CONF, conf, "route benchmark")
     resolved["seed"] = as_int(resolved["seed"], "seed", minimum=0)
+    if resolved["seed"] > MAX_SEED:
+        raise ValueError(f"seed must be at most {MAX_SEED}, got {resolved['seed']}")
     resolved["n_frames"] = as_int(resolved["n_frames"], "n_frames", minimum=1)
     resolved["frame_spacing_m"] = as_float(resolved["frame_spacing_m"], "frame_spacing_m")
     resolved["image_size"] = _image_size(resolved["image_size"])

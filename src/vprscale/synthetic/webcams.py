@@ -28,6 +28,10 @@ DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "corrupt_fraction": 0.04,
     "jpeg_quality": 90,
 }
+# The webcams' scenes are other places than the route benchmark's: each camera's world is drawn
+# from a seed in [2**31, 2**32), and route worlds from seeds below 2**31 (the route generator's
+# limit), so training (SPED-style) and test places never coincide, as in the paper.
+WORLD_SEED_OFFSET = 2**31
 SNOW_MONTHS = (12, 1, 2, 3)
 DAY_LENGTH_AMPLITUDE_H = 2.5
 SOLAR_NOON_H = 13.0
@@ -191,7 +195,7 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
         camera_id = f"{numeric_id:08d}"
         cam_rng = np.random.default_rng([seed, 2014, 1 + k])
         s = float(cam_rng.uniform(20.0, 80.0))
-        world = World.generate(int(cam_rng.integers(2**31)), s)
+        world = World.generate(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)), s)
         pose = Camera(
             s=s,
             lateral=float(cam_rng.uniform(-5.0, 5.0)),
@@ -245,3 +249,14 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
     manifest = {"kind": "synthetic_webcams", "seed": seed, "cameras": cameras}
     save_json(out_dir / "manifest.json", manifest)
     return manifest
+
+
+def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:
+    """The seed of every camera's world, in camera order (all >= :data:`WORLD_SEED_OFFSET`)."""
+    conf = resolve_webcam_conf(conf)
+    seeds = []
+    for k in range(conf["n_cameras"]):
+        cam_rng = np.random.default_rng([conf["seed"], 2014, 1 + k])
+        cam_rng.uniform(20.0, 80.0)
+        seeds.append(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)))
+    return seeds

@@ -1,0 +1,147 @@
+"""The deep branch end to end on a tiny config: curate -> train -> extract -> cnn rows."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+import yaml
+from test_workflow import read_table, snakemake, write_config
+
+from vprscale.synthetic.routes import MAX_SEED
+from vprscale.synthetic.webcams import WORLD_SEED_OFFSET, camera_world_seeds
+
+REPO_CONFIG = "config/config.yaml"
+CONV6 = ["conv3", "conv4", "conv5", "conv6", "fc7", "fc8"]
+FC6 = ["conv3", "conv4", "conv5", "fc6", "fc7", "fc8"]
+
+TINY_DEEP = {
+    "datasets": {
+        "tiny": {
+            "kind": "synthetic_route",
+            "generate": {
+                "seed": 3,
+                "n_frames": 10,
+                "image_size": [64, 48],
+                "traverses": {"day": {"condition": "day"}, "night": {"condition": "night"}},
+            },
+        }
+    },
+    "webcams": {
+        "cams": {
+            "kind": "synthetic_webcams",
+            "generate": {
+                "seed": 5,
+                "n_cameras": 3,
+                "images_per_camera": 10,
+                "image_size": [64, 48],
+            },
+        }
+    },
+    "fractals": {
+        "frac": {
+            "generate": {
+                "seed": 0,
+                "n_classes": 3,
+                "images_per_class": 6,
+                "val_per_class": 2,
+                "size": 64,
+                "n_points": 4000,
+            }
+        }
+    },
+    "curate": {"size": 64, "min_images": 5},
+    "train": {"iterations": 4, "batch_size": 6, "val_every": 2, "checkpoint_every": 2},
+    "models": {
+        "frac_caffenet": {"network": "caffenet", "input_size": 67, "train_on": "frac"},
+        "hybridnet": {
+            "network": "hybridnet",
+            "input_size": 67,
+            "init_from": "frac_caffenet",
+            "init_layers": ["conv1", "conv2", "conv3", "conv4", "conv5"],
+            "train_on": "cams",
+        },
+        "amosnet_random": {"network": "amosnet", "input_size": 67, "seed": 1},
+    },
+    "cnn": {"batch_size": 4},
+    "methods": ["sad", "cnn"],
+}
+
+
+@pytest.fixture(scope="module")
+def deep_run(tmp_path_factory):
+    work = tmp_path_factory.mktemp("deep")
+    write_config(work, TINY_DEEP)
+    snakemake(work)
+    return work
+
+
+def test_cnn_rows_for_every_model_and_layer_with_their_weights(deep_run):
+    rows = [r for r in read_table(deep_run / "results/tables/auc.csv") if r["method"] == "cnn"]
+    got = {(r["network"], r["layer"], r["weights"]) for r in rows}
+    assert got == {
+        *(("caffenet", layer, "fractal-pretrain") for layer in FC6),
+        *(("hybridnet", layer, "fractal-pretrain+trained:cams") for layer in CONV6),
+        *(("amosnet", layer, "random-init") for layer in CONV6),
+    }
+    for r in rows:
+        assert r["encoder"] == "none" and r["n_queries"] == "10"
+        assert 0.0 <= float(r["auc"]) <= float(r["recall_at_1"]) + 1e-9
+
+
+def test_feature_cache_layout(deep_run):
+    path = deep_run / "results/features/tiny/night/hybridnet.h5"
+    with h5py.File(path) as h5:
+        assert sorted(h5) == sorted(CONV6)
+        assert h5["conv5"].shape == (10, 256, 3, 3) and h5["fc7"].shape == (10, 4096)
+        assert h5.attrs["weights"] == "fractal-pretrain+trained:cams"
+        assert json.loads(h5.attrs["layers"]) == CONV6
+        assert len(json.loads(h5.attrs["images"])) == 10
+        assert (np.asarray(h5["conv5"]) >= 0).all()  # post-ReLU
+
+
+def test_hybridnet_starts_from_the_fractal_caffenet(deep_run):
+    import torch
+
+    from vprscale.models import initial_model
+
+    config = yaml.safe_load((deep_run / "config.yaml").read_text())
+    config["fractals"] = config.get("fractals", {})
+    init = deep_run / "results/models/frac_caffenet/model.pt"
+    model = initial_model(config, "hybridnet", 3, init_file=init)
+    source = torch.load(init, weights_only=True)["state_dict"]
+    assert torch.equal(model.conv3.weight, source["conv3.weight"])
+    history = read_table(deep_run / "results/models/hybridnet/history.csv")
+    assert [int(r["iteration"]) for r in history] == [2, 4]
+
+
+def test_curation_report_and_training_outputs(deep_run):
+    curated = deep_run / "results/curated/cams"
+    for name in ("manifest.csv", "removed.csv", "counts.csv", "summary.md", "store.json"):
+        assert (curated / name).is_file(), name
+    for model in ("frac_caffenet", "hybridnet"):
+        for name in ("model.pt", "history.csv", "curves.png", "config.yaml"):
+            assert (deep_run / "results/models" / model / name).is_file(), (model, name)
+
+
+def test_a_changed_training_setting_reruns_training_and_what_follows_only(deep_run):
+    config = yaml.safe_load((deep_run / "config.yaml").read_text())
+    config["models"]["hybridnet"]["train"] = {"iterations": 6}
+    write_config(deep_run, config)
+    out = snakemake(deep_run, "-n", "--quiet", "rules")
+    text = out.stdout + out.stderr
+    assert "train_model" in text and "extract_features" in text
+    for rule in ("curate", "generate_fractals", "init_model", "seqslam_preprocess"):
+        assert rule not in text, rule
+    write_config(deep_run, TINY_DEEP)
+
+
+def test_training_and_test_places_never_coincide():
+    """The webcam archive's worlds are other places than the route benchmark's (as SPED)."""
+    config = yaml.safe_load(open(REPO_CONFIG))
+    route_seeds = {d["generate"]["seed"] for d in config["datasets"].values()}
+    for archive in config["webcams"].values():
+        seeds = camera_world_seeds(archive["generate"])
+        assert len(set(seeds)) == len(seeds)
+        assert min(seeds) >= WORLD_SEED_OFFSET > MAX_SEED >= max(route_seeds)
+        assert not set(seeds) & route_seeds
