@@ -17,9 +17,9 @@ Network: ``vprscale.nets.build_network("amosnet", 16)`` (AlexNet-style, 227x227 
   without training, for each worker count of ``--workers``;
 * ``train_one_epoch (store, W workers)``: the real thing, loader and training together.
 
-Images/s are global (batch x iterations / wall time) after ``--warmup`` iterations; the bare loop
-and ``train_one_epoch`` run in ``--repeats`` interleaved rounds and the best of each is shown, so
-that a busy machine (the load average is printed) does not favour one. Threads:
+Images/s are global (batch x iterations / wall time) after ``--warmup`` iterations; every row
+runs once per round, ``--repeats`` interleaved rounds, and the table shows the best of each, so
+that a busy machine (the load average is printed) favours none. Threads:
 ``--threads`` (default: every core) is ``torch.set_num_threads`` of the training process and the
 OpenMP/MKL default; each data-loader worker decodes with one cv2 thread and one torch thread.
 On a small CPU machine the workers compete with the training threads for the same cores, so the
@@ -49,12 +49,12 @@ def parse_args(argv=None):
     p.add_argument("--channels-last", action="store_true")
     p.add_argument("--repeats", type=int, default=3, help="rounds of bare loop vs ours (best)")
     p.add_argument(
-        "--quick", action="store_true", help="batch 16, 3 iterations, 1 warm-up, 2 rounds"
+        "--quick", action="store_true", help="batch 8, 3 iterations, 1 warm-up, 2 rounds"
     )
     p.add_argument("--seed", type=int, default=0)
     args = p.parse_args(argv)
     if args.quick:
-        args.batch, args.iters, args.warmup, args.repeats = 16, 3, 1, 2
+        args.batch, args.iters, args.warmup, args.repeats = 8, 3, 1, 2
     args.workers = [int(w) for w in args.workers.split(",") if w.strip()]
     return args
 
@@ -189,28 +189,32 @@ def epoch_rate(model, loader, device, conf, amp_dtype, n_iters):
     return out["images_per_s"]
 
 
-class EpochView:
-    """One epoch of a loader: sets the sampler's epoch (and start) when iterated."""
+class StoreStream:
+    """One persistent loader over the store's training stream, handed out epoch by epoch: each
+    ``pair()`` is ``warmup`` iterations then ``iters`` timed ones (workers start only once)."""
 
-    def __init__(self, loader, sampler, epoch, start=None):
-        self.loader, self.sampler, self.epoch, self.start = loader, sampler, epoch, start
+    def __init__(self, ds, workers, pin, seed):
+        self.sampler = T.StreamBatchSampler(len(ds), ARGS.batch, seed, ARGS.iters, 10**9)
+        self.loader = T.make_loader(ds, self.sampler, workers, pin, seed=seed)
+        self.epoch = 0
 
-    def __iter__(self):
-        self.sampler.set_epoch(self.epoch, self.start)
-        return iter(self.loader)
+    def _view(self, start):
+        epoch, sampler, loader = self.epoch, self.sampler, self.loader
+        self.epoch += 1
+
+        class View:
+            def __iter__(self):
+                sampler.set_epoch(epoch, None if start is None else epoch * ARGS.iters + start)
+                return iter(loader)
+
+        return View()
+
+    def pair(self):
+        return self._view(ARGS.iters - min(ARGS.warmup, ARGS.iters)), self._view(None)
 
 
-def loader_pair(ds, workers, pin, seed):
-    """One loader over the training stream seen as two epochs: ``warmup`` iterations (which
-    also start the persistent workers), then ``iters`` timed ones."""
-    sampler = T.StreamBatchSampler(len(ds), ARGS.batch, seed, ARGS.iters, 2 * ARGS.iters)
-    loader = T.make_loader(ds, sampler, workers, pin, seed=seed)
-    warm = EpochView(loader, sampler, 0, start=ARGS.iters - min(ARGS.warmup, ARGS.iters))
-    return warm, EpochView(loader, sampler, 1)
-
-
-def loader_rate(ds, workers, pin, seed):
-    warm, timed = loader_pair(ds, workers, pin, seed)
+def loader_rate(stream):
+    warm, timed = stream.pair()
     for _ in warm:
         pass
     t0 = time.perf_counter()
@@ -245,46 +249,55 @@ def main():
         f"load average {os.getloadavg()[0]:.1f}",
         flush=True,
     )
-    rows = []
-    pair = (batches[: ARGS.warmup], batches[ARGS.warmup :])
-    bare_rates, ours_rates = [], []
-    for r in range(ARGS.repeats):  # interleaved, best of each: fair on a busy machine
-        model.load_state_dict(state)
-        bare_rates.append(bare_loop(model, batches, device, amp_dtype, ARGS.channels_last))
-        model.load_state_dict(state)
-        ours_rates.append(epoch_rate(model, pair, device, conf, amp_dtype, ARGS.iters))
-        print(
-            f"  round {r + 1}: bare loop {bare_rates[-1]:.1f}, train_one_epoch "
-            f"{ours_rates[-1]:.1f} images/s",
-            flush=True,
-        )
-    bare, ours = max(bare_rates), max(ours_rates)
-    rows.append(("bare loop (tensors)", bare, 1.0))
-    rows.append(("train_one_epoch (tensors)", ours, ours / bare))
-
+    tensors = (batches[: ARGS.warmup], batches[ARGS.warmup :])
     with tempfile.TemporaryDirectory() as tmp:
         store_dir = Path(ARGS.store) if ARGS.store else write_store(Path(tmp))
         store = T.load_store(store_dir)
         ds = T.StoreDataset(store, "train", train_tf, ARGS.seed)
         pin = device.type == "cuda"
-        print(f"  store {store_dir}: {len(ds)} train images {store.size}x{store.size}")
-        for w in ARGS.workers:
-            rate = loader_rate(ds, w, pin, ARGS.seed)
-            rows.append((f"data loader ({w} workers)", rate, rate / bare))
-            print(f"  data loader, {w} workers: {rate:.1f} images/s", flush=True)
-        for w in ARGS.workers:
-            model.load_state_dict(state)
-            pair = loader_pair(ds, w, pin, ARGS.seed)
-            rate = epoch_rate(model, pair, device, conf, amp_dtype, ARGS.iters)
-            rows.append((f"train_one_epoch (store, {w} workers)", rate, rate / bare))
-            print(f"  train_one_epoch on the store, {w} workers: {rate:.1f} images/s", flush=True)
+        print(f"store {store_dir}: {len(ds)} train images {store.size}x{store.size}")
+        streams = {w: StoreStream(ds, w, pin, ARGS.seed) for w in ARGS.workers}
+        rates: dict[str, list[float]] = {}
 
+        def measure(what, fn):
+            model.load_state_dict(state)
+            rates.setdefault(what, []).append(fn())
+            return f"{what} {rates[what][-1]:.1f}"
+
+        for r in range(ARGS.repeats):  # interleaved rounds, best of each: fair on a busy machine
+            done = [
+                measure(
+                    "bare loop (tensors)",
+                    lambda: bare_loop(model, batches, device, amp_dtype, ARGS.channels_last),
+                ),
+                measure(
+                    "train_one_epoch (tensors)",
+                    lambda: epoch_rate(model, tensors, device, conf, amp_dtype, ARGS.iters),
+                ),
+            ]
+            for w, stream in streams.items():
+                done.append(measure(f"data loader ({w} workers)", lambda s=stream: loader_rate(s)))
+                done.append(
+                    measure(
+                        f"train_one_epoch (store, {w} workers)",
+                        lambda s=stream: epoch_rate(
+                            model, s.pair(), device, conf, amp_dtype, ARGS.iters
+                        ),
+                    )
+                )
+            print(f"round {r + 1} (images/s): " + ", ".join(done), flush=True)
+        del streams
+
+    best = {what: max(values) for what, values in rates.items()}
+    bare = best["bare loop (tensors)"]
     print(f"load average {os.getloadavg()[0]:.1f}")
     print()
-    print(f"| {'what':38s} | {'images/s':>9s} | {'x bare':>6s} |")
+    print(
+        f"| {'what (best of ' + str(ARGS.repeats) + ')':38s} | {'images/s':>9s} | {'x bare':>6s} |"
+    )
     print(f"|{'-' * 40}|{'-' * 11}|{'-' * 8}|")
-    for what, rate, ratio in rows:
-        print(f"| {what:38s} | {rate:9.1f} | {ratio:6.2f} |")
+    for what, rate in best.items():
+        print(f"| {what:38s} | {rate:9.1f} | {rate / bare:6.2f} |")
     return 0
 
 

@@ -46,31 +46,32 @@ curate:                           # SPED-style curation of every webcam archive
   val_fraction: 0.1               # per camera (the paper: ~50 of ~550)
   size: 256                       # resized once to the training size (the paper's 256x256)
 
-train:                            # shared by every model with train_on; the paper: 120k iterations
-  iterations: 300                 # of batch 50, lr 0.01 / 10 every 60k. Offline budget: a short
-  batch_size: 50                  # schedule on 127-pixel crops (models' input_size) so that the
-  lr: 0.01                        # whole default run stays within 15 minutes on 2 cores
-  lr_step: 200
-  gamma: 0.1
+train:                            # shared by every model with train_on. The paper: 120k iterations
+  iterations: 300                 # of batch 50, lr 0.01 / 10 every 60k, from Caffe's fillers. The
+  batch_size: 25                  # offline budget (the whole default run within 15 minutes on 2
+  lr: 0.003                       # cores) is 300 iterations of 25 on 127-pixel crops (the models'
+  lr_step: 200                    # input_size) from init: kaiming, which learns in that time where
+  gamma: 0.1                      # the paper's init stays at chance
   momentum: 0.9
   weight_decay: 0.005
-  val_every: 50
-  checkpoint_every: 50
+  val_every: 100
+  checkpoint_every: 100
 
 models:                           # name -> architecture and where its weights come from
   fractal_caffenet:               # CaffeNet pre-trained on fractals: the offline CaffeNet row
-    {network: caffenet, input_size: 127, train_on: fractaldb}
+    {network: caffenet, input_size: 127, init: kaiming, train_on: fractaldb}
   amosnet:                        # AMOSNet: trained from scratch on the curated webcams
-    {network: amosnet, input_size: 127, train_on: synthetic_amos}
+    {network: amosnet, input_size: 127, init: kaiming, train_on: synthetic_amos}
   hybridnet:                      # HybridNet: conv1-5 from the fractal CaffeNet, then trained
     network: hybridnet
     input_size: 127
+    init: kaiming
     init_from: fractal_caffenet
     init_layers: [conv1, conv2, conv3, conv4, conv5]
     train_on: synthetic_amos
-  amosnet_random: {network: amosnet, input_size: 127, seed: 1}      # controls: random weights
-  hybridnet_random: {network: hybridnet, input_size: 127, seed: 2}
-  caffenet_random: {network: caffenet, input_size: 127, seed: 3}
+  amosnet_random: {network: amosnet, input_size: 127, init: kaiming}     # controls: the initial
+  hybridnet_random: {network: hybridnet, input_size: 127, init: kaiming, seed: 1}   # weights,
+  caffenet_random: {network: caffenet, input_size: 127, init: kaiming}   # never trained
 
 cnn:                              # features of every model at every layer, "no encoding"
   layers: null                    # null = all: conv3..conv6, fc7, fc8 (fc6 for CaffeNet)

@@ -83,7 +83,12 @@ def test_shapes_through_every_layer_at_227(name, expected, classes):
     for layer, shape in expected.items():
         assert shapes[layer] == shape, layer
     assert shapes["fc8"] == (classes,)
-    assert model.conf == {"name": name, "num_classes": classes, "input_size": 227}
+    assert model.conf == {
+        "name": name,
+        "num_classes": classes,
+        "input_size": 227,
+        "input_scale": 1.0,
+    }
     order = [n for n, _ in model.named_children()]
     # Caffe's order: pool before LRN, and ReLU right after each conv/fc
     assert order[:8] == ["conv1", "relu1", "pool1", "norm1", "conv2", "relu2", "pool2", "norm2"]
@@ -118,7 +123,12 @@ def test_smaller_input_size_follows_caffe_ceil_pooling():
     assert shapes["pool6"] == (256, 3, 3)
     assert model.fc7.in_features == 256 * 3 * 3
     assert shapes["fc8"] == (7,)
-    assert model.conf == {"name": "amosnet", "num_classes": 7, "input_size": 119}
+    assert model.conf == {
+        "name": "amosnet",
+        "num_classes": 7,
+        "input_size": 119,
+        "input_scale": 1.0,
+    }
     small = build_network("caffenet", num_classes=3, input_size=67)
     assert small.fc6.in_features == 256  # 67 -> 15 -> 7 -> 3 -> 1
     with pytest.raises(ValueError, match="input_size 8 is too small"):
@@ -234,9 +244,17 @@ def test_caffe_and_kaiming_init():
     assert float(amos.fc8.bias.detach().unique()) == 0.0
     assert amos.lr_mults()["conv6"] == (4, 8) and amos.lr_mults()["fc8"] == (3, 6)
     k = build_network("amosnet", num_classes=3, input_size=67, init="kaiming")
-    fan_out = 96 * 11 * 11
-    assert k.conv1.weight.std().item() == pytest.approx(math.sqrt(2 / fan_out), rel=0.05)
+    fan_in = 3 * 11 * 11
+    assert k.conv1.weight.std().item() == pytest.approx(math.sqrt(2 / fan_in), rel=0.05)
+    assert k.fc7.weight.std().item() == pytest.approx(0.005, rel=0.05)
     assert float(k.conv2.bias.detach().abs().max()) == 0.0
+    # the input is scaled to unit variance first, so conv maps stay O(1) through the stack
+    assert k.conf["input_scale"] == pytest.approx(1 / 60) and list(k.named_children())[0][0] == (
+        "scale"
+    )
+    x = torch.randn(4, 3, 67, 67) * 60
+    feats = extract_features(k, x, ["conv1", "conv6"])
+    assert 0.3 < feats["conv6"].std().item() < 10
     with pytest.raises(ValueError, match="unknown init 'xavier'"):
         build_network("amosnet", num_classes=3, input_size=67, init="xavier")
 
@@ -270,7 +288,12 @@ def test_registry():
         model_layers = [s.name for s in spec.layers]
         assert all(x in model_layers for x in spec.feature_layers), name
     model = build_network("placenet", num_classes=12, input_size=67)
-    assert model.conf == {"name": "placenet", "num_classes": 12, "input_size": 67}
+    assert model.conf == {
+        "name": "placenet",
+        "num_classes": 12,
+        "input_size": 67,
+        "input_scale": 1.0,
+    }
     assert build_network(**model.conf).conf == model.conf
     msg = "unknown network 'x'; expected one of amosnet, hybridnet, caffenet, placenet"
     with pytest.raises(ValueError, match=msg):

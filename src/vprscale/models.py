@@ -70,6 +70,7 @@ class ModelSpec:
     network: str
     seed: int = 0
     input_size: int = 227
+    init: str = "caffe"
     num_classes: int | None = None
     caffemodel: str | None = None
     init_from: str | None = None
@@ -87,6 +88,7 @@ def model_spec(name: str, conf: dict) -> ModelSpec:
         network=conf["network"],
         seed=int(conf.get("seed", 0)),
         input_size=int(conf.get("input_size", 227)),
+        init=conf.get("init", "caffe"),
         num_classes=conf.get("num_classes"),
         caffemodel=conf.get("caffemodel"),
         init_from=conf.get("init_from"),
@@ -140,6 +142,10 @@ def check_models(config: dict) -> None:
             )
         if spec.caffemodel and spec.init_from:
             raise ValueError(f"config key {key}: give caffemodel or init_from, not both")
+        if spec.caffemodel and spec.init != "caffe":
+            raise ValueError(
+                f"config key {key}.init: a caffemodel's weights expect Caffe's input (init: caffe)"
+            )
         if spec.caffemodel and spec.caffemodel not in WEIGHT_FILES:
             if not Path(spec.caffemodel).is_file():
                 raise ValueError(
@@ -154,6 +160,11 @@ def check_models(config: dict) -> None:
                 )
             if not spec.init_layers:
                 raise ValueError(f"config key {key}.init_layers: name the layers to copy")
+            if specs[spec.init_from].init != spec.init:
+                raise ValueError(
+                    f"config key {key}.init: {spec.init!r}, but init_from {spec.init_from!r} has "
+                    f"{specs[spec.init_from].init!r}: copied layers need the same input scaling"
+                )
             known = set(_all_layers(spec.network)) & set(_all_layers(specs[spec.init_from].network))
             bad = [layer for layer in spec.init_layers if layer not in known]
             if bad:
@@ -233,8 +244,15 @@ def _meta(config: dict, name: str, num_classes: int) -> dict:
         "network": spec.network,
         "num_classes": int(num_classes),
         "input_size": spec.input_size,
+        "input_scale": float(model_input_scale(spec)),
         "weights": weights_label(config, name),
     }
+
+
+def model_input_scale(spec: ModelSpec) -> float:
+    from vprscale.nets.alexnet import PIXEL_STD
+
+    return 1.0 / PIXEL_STD if spec.init == "kaiming" else 1.0
 
 
 def save_model(path: str | Path, model, meta: dict) -> None:
@@ -271,12 +289,16 @@ def load_model(path: str | Path):
             "network": conf.get("name") or conf.get("network"),
             "num_classes": conf.get("num_classes"),
             "input_size": conf.get("input_size", 227),
+            "input_scale": conf.get("input_scale", 1.0),
         }
     for key in ("network", "num_classes", "input_size"):
         if meta.get(key) is None:
             raise ValueError(f"{path}: the model file does not say its {key}")
     model = build_network(
-        meta["network"], num_classes=int(meta["num_classes"]), input_size=int(meta["input_size"])
+        meta["network"],
+        num_classes=int(meta["num_classes"]),
+        input_size=int(meta["input_size"]),
+        input_scale=float(meta.get("input_scale", 1.0)),
     )
     check_checkpoint_fits(model, data["state_dict"], path)
     model.load_state_dict(data["state_dict"])
@@ -305,7 +327,7 @@ def initial_model(
     spec = model_specs(config)[name]
     n = num_classes or spec.num_classes or NETWORKS[spec.network].num_classes
     torch.manual_seed(spec.seed)
-    model = build_network(spec.network, num_classes=n, input_size=spec.input_size)
+    model = build_network(spec.network, num_classes=n, input_size=spec.input_size, init=spec.init)
     if caffemodel is not None:
         blobs = read_caffemodel(caffemodel)
         aliases = {v: k for k, v in getattr(model, "caffe_names", {}).items()}

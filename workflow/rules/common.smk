@@ -237,6 +237,7 @@ def model_params(wildcards):
         "network": spec.network,
         "seed": spec.seed,
         "input_size": spec.input_size,
+        "init": spec.init,
         "num_classes": spec.num_classes,
         "caffemodel": spec.caffemodel,
         "init_from": spec.init_from,

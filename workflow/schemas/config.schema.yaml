@@ -202,6 +202,14 @@ definitions:
     properties:
       network: {description: Architecture (vprscale.nets.NETWORKS)., enum: [amosnet, hybridnet, caffenet, placenet]}
       seed: {description: Seed of the random initialisation., type: integer, minimum: 0, default: 0}
+      init:
+        description: >
+          Random initialisation: caffe = the prototxt's gaussian fillers (the paper's; slow to
+          start from scratch); kaiming = He et al. for the convolutions with the input scaled by
+          1/60 (unit variance), the prototxt's fillers for fc layers; learns within a few hundred
+          iterations (the offline default).
+        enum: [caffe, kaiming]
+        default: caffe
       input_size: {description: Side of the (centre or random) crop fed to the network (227 as Caffe)., type: integer, minimum: 67, default: 227}
       num_classes: {description: "Outputs of fc8 when not trained (default: the network's, 2543/1000/205); a trained model has one per class of its store.", type: [integer, "null"], minimum: 1, default: null}
       caffemodel: {description: "Weights from a .caffemodel: a known name (bvlc_reference_caffenet, places205_alexnet; downloaded into resources/weights/) or a local path.", type: [string, "null"], default: null}

@@ -221,22 +221,46 @@ CAFFENET: tuple[Layer, ...] = (
 INIT_SCHEMES = ("caffe", "kaiming")
 
 
+# Standard deviation of a mean-subtracted 0-255 pixel in natural images (init "kaiming").
+PIXEL_STD = 60.0
+
+
 def _init_layer(spec: Conv | FC, module: nn.Module, init: str) -> None:
     with torch.no_grad():
         if init == "caffe":  # the prototxt's gaussian weight and constant bias fillers
             nn.init.normal_(module.weight, 0.0, spec.std)
             nn.init.constant_(module.bias, spec.bias)
         elif init == "kaiming":
+            # Convolutions: He et al. (fan-in, ReLU gain), for unit-variance inputs: a network
+            # built with init "kaiming" scales its input by 1/PIXEL_STD first (input_scale), so
+            # every conv map stays O(1) instead of shrinking layer by layer as with the
+            # prototxt's fixed 0.01 (which leaves a from-scratch AMOSNet at chance for its first
+            # thousands of iterations). Fully connected layers keep the prototxt's small
+            # gaussians, so the classifier's steps stay small; biases start at 0.
             if isinstance(spec, Conv):
-                nn.init.kaiming_normal_(module.weight, mode="fan_out", nonlinearity="relu")
+                nn.init.kaiming_normal_(module.weight, mode="fan_in", nonlinearity="relu")
             else:
-                nn.init.normal_(module.weight, 0.0, 0.01)
+                nn.init.normal_(module.weight, 0.0, spec.std)
             nn.init.zeros_(module.bias)
         else:
             raise ValueError(f"unknown init {init!r}; expected one of {', '.join(INIT_SCHEMES)}")
 
 
 # ---- the module ---------------------------------------------------------------------------------
+
+
+class InputScale(nn.Module):
+    """Multiply the input by a constant (Caffe's ``transform_param.scale``); no parameters."""
+
+    def __init__(self, scale: float) -> None:
+        super().__init__()
+        self.scale = float(scale)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.scale
+
+    def extra_repr(self) -> str:
+        return f"scale={self.scale:g}"
 
 
 class AlexNetStyle(nn.Module):
@@ -256,9 +280,12 @@ class AlexNetStyle(nn.Module):
         input_size: int = 227,
         name: str = "alexnet",
         init: str = "caffe",
+        input_scale: float | None = None,
     ) -> None:
         super().__init__()
         num_classes, input_size = int(num_classes), int(input_size)
+        if input_scale is None:
+            input_scale = 1.0 / PIXEL_STD if init == "kaiming" else 1.0
         if num_classes < 1:
             raise ValueError(f"{name}: num_classes must be at least 1, got {num_classes}")
         if init not in INIT_SCHEMES:
@@ -269,7 +296,10 @@ class AlexNetStyle(nn.Module):
             "name": name,
             "num_classes": num_classes,
             "input_size": input_size,
+            "input_scale": float(input_scale),
         }
+        if input_scale != 1.0:  # a constant first step (no parameters): x * input_scale
+            self.add_module("scale", InputScale(float(input_scale)))
         self.layer_specs: dict[str, Layer] = {}
         self.caffe_names: dict[str, str] = {}
         self.taps: dict[str, str] = {}
@@ -406,10 +436,16 @@ class NetworkSpec:
         }
 
     def build(
-        self, num_classes: int | None = None, input_size: int = 227, init: str = "caffe"
+        self,
+        num_classes: int | None = None,
+        input_size: int = 227,
+        init: str = "caffe",
+        input_scale: float | None = None,
     ) -> nn.Module:
         n = self.num_classes if num_classes is None else num_classes
-        return self.constructor(self.layers, n, input_size, name=self.name, init=init)
+        return self.constructor(
+            self.layers, n, input_size, name=self.name, init=init, input_scale=input_scale
+        )
 
 
 _CONV6_LAYERS = ("conv3", "conv4", "conv5", "conv6", "fc7", "fc8")
@@ -487,10 +523,18 @@ def get_network_spec(name: str) -> NetworkSpec:
 
 
 def build_network(
-    name: str, num_classes: int | None = None, input_size: int = 227, init: str = "caffe"
+    name: str,
+    num_classes: int | None = None,
+    input_size: int = 227,
+    init: str = "caffe",
+    input_scale: float | None = None,
 ) -> nn.Module:
-    """A freshly initialised network ``name`` (default class count from the registry)."""
-    return get_network_spec(name).build(num_classes, input_size, init)
+    """A freshly initialised network ``name`` (default class count from the registry).
+
+    ``input_scale`` (default 1 for ``init="caffe"``, 1/:data:`PIXEL_STD` for ``"kaiming"``)
+    multiplies the preprocessed input first; a model file records it in its conf.
+    """
+    return get_network_spec(name).build(num_classes, input_size, init, input_scale)
 
 
 def network_layers(name: str) -> list[str]:
