@@ -57,3 +57,57 @@ def test_cnn_models_and_layers_follow_the_config_and_the_papers_names():
     # the paper's "Conv6" column is fc6 for CaffeNet
     assert cnn_layers(config, "caffenet") == ["conv5", "fc6"]
     assert cnn_layers(config, "amosnet") == ["conv5", "conv6"]
+
+
+def _caffenet_file(path, seed=0):
+    """A full-size CaffeNet .caffemodel (new-style layers) with random blobs; returns them."""
+    import numpy as np
+    from test_caffemodel import layer, net
+
+    from vprscale.nets import build_network
+
+    rng = np.random.default_rng(seed)
+    model = build_network("caffenet", num_classes=1000, input_size=227)
+    blobs, layers = {}, []
+    for name in model.param_layers():
+        mod = getattr(model, name)
+        w = rng.standard_normal(tuple(mod.weight.shape)).astype(np.float32) * 0.01
+        b = rng.standard_normal(tuple(mod.bias.shape)).astype(np.float32)
+        blobs[name] = (w, b)
+        layers.append(layer(name, "Convolution" if w.ndim == 4 else "InnerProduct", [w, b]))
+    path.write_bytes(net(*layers))
+    return blobs
+
+
+def test_download_weights_checks_the_sha1_and_loads_into_a_trained_model(tmp_path, monkeypatch):
+    import hashlib
+
+    import torch
+
+    from vprscale import models
+    from vprscale.datasets.registry import Download
+    from vprscale.models import download_weights, initial_model
+
+    src = tmp_path / "published.caffemodel"
+    blobs = _caffenet_file(src)
+    entry = {
+        "network": "caffenet",
+        "download": Download(src.as_uri(), "published.caffemodel"),
+        "sha1": hashlib.sha1(src.read_bytes()).hexdigest(),
+        "manual": "a test file",
+    }
+    monkeypatch.setitem(models.WEIGHT_FILES, "testnet", entry)
+    out = download_weights("testnet", tmp_path / "resources/weights/testnet.caffemodel")
+    assert out.read_bytes() == src.read_bytes()
+    # a model trained from those weights takes every layer but fc8 (other class count)
+    config = {"models": {"m": {"network": "caffenet", "caffemodel": str(out), "train_on": "x"}}}
+    model = initial_model(config, "m", num_classes=7, caffemodel=out)
+    assert torch.equal(model.conv5.weight, torch.from_numpy(blobs["conv5"][0]))
+    assert torch.equal(model.fc7.bias, torch.from_numpy(blobs["fc7"][1]))
+    assert model.fc8.out_features == 7
+    # a wrong checksum moves the download aside and says what to do
+    monkeypatch.setitem(models.WEIGHT_FILES, "testnet", {**entry, "sha1": "0" * 40})
+    (tmp_path / "again").mkdir()
+    with pytest.raises(ValueError, match=r"sha1 .* expected 0{40}; moved it aside"):
+        download_weights("testnet", tmp_path / "again/testnet.caffemodel")
+    assert not (tmp_path / "again/testnet.caffemodel").exists()
