@@ -34,6 +34,7 @@ TINY = {
             "generate": {"n_cameras": 2, "images_per_camera": 6, "image_size": [96, 64]},
         }
     },
+    "curate": {"min_images": 2, "size": 64},  # every archive is curated, this one is tiny
     "methods": ["seqslam", "sad"],
     "seqslam": {"sequence_length": 6},
 }

@@ -484,9 +484,8 @@ class ShardSampler(Sampler):
 
 
 def _worker_init(_worker_id: int) -> None:
-    import cv2
-
-    cv2.setNumThreads(1)  # one decoder thread per worker process
+    """Nothing to set: OpenCV's thread count (0 = no pool) is inherited from the parent, which
+    :func:`make_loader` sets before forking; calling into cv2's pool here can deadlock."""
 
 
 def make_loader(
@@ -500,6 +499,14 @@ def make_loader(
     """A ``DataLoader`` over ``dataset``: ``sampler`` is a batch sampler when ``batch_size`` is
     None. Workers are persistent; the loader has its own generator, so creating its iterators
     never consumes the global torch RNG (dropout masks stay the same after a resume)."""
+    if num_workers > 0:
+        # OpenCV's thread pool does not survive fork(): a worker forked after this process ran
+        # cv2 in several threads (curation, extraction, earlier tests) hangs in its first call
+        # into the pool (even cv2.setNumThreads). Each worker decodes single-threaded anyway:
+        # turn the pool off here, before the workers are forked; they inherit the setting.
+        import cv2
+
+        cv2.setNumThreads(0)
     common = dict(
         num_workers=num_workers,
         pin_memory=pin_memory,
