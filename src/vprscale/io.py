@@ -79,6 +79,17 @@ def read_image(path: str | os.PathLike, grayscale: bool = False) -> np.ndarray:
     return image
 
 
+def encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
+    """JPEG bytes of an RGB (H, W, 3) or gray (H, W) uint8 image at ``quality`` (1-100)."""
+    import cv2
+
+    arr = rgb if rgb.ndim == 2 else cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR)
+    ok, buf = cv2.imencode(".jpg", arr, [cv2.IMWRITE_JPEG_QUALITY, int(quality)])
+    if not ok:
+        raise ValueError("JPEG encoding failed")
+    return buf.tobytes()
+
+
 def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
     """Write an RGB (H, W, 3) or gray (H, W) uint8 image atomically; format from the suffix."""
     import cv2

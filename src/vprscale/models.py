@@ -447,7 +447,7 @@ def download_weights(name: str, output: str | Path) -> Path:
     import shutil
     import tarfile
 
-    from vprscale.datasets.download import fetch
+    from vprscale.datasets.download import fetch, move_aside
 
     entry = WEIGHT_FILES[name]
     output = Path(output)
@@ -472,8 +472,7 @@ def download_weights(name: str, output: str | Path) -> Path:
         if entry.get("sha1"):
             digest = hashlib.sha1(Path(tmp).read_bytes()).hexdigest()
             if digest != entry["sha1"]:
-                bad = archive.with_name(archive.name + ".bad")
-                archive.replace(bad)
+                bad = move_aside(archive)
                 raise ValueError(
                     f"{archive}: sha1 {digest}, expected {entry['sha1']}; moved it aside to {bad} "
                     f"(a rerun downloads it again). Fetch {entry['download'].url} by hand and "

@@ -13,7 +13,7 @@ from pathlib import Path
 
 from vprscale.log import logger
 
-from .groundtruth import frame_aligned_by_name, save_ground_truth
+from .groundtruth import save_ground_truth
 from .index import TraverseIndex, load_index, save_index
 from .loader import load_dataset
 
@@ -58,18 +58,18 @@ def ground_truth_stage(
         "files": [str(p) for p in ds.ground_truth_files(reference, query)],
     }
     if ds.gt_conf.get("type") == "frame_aligned" and ds.gt_conf.get("align") == "name":
-        names = frame_aligned_by_name(q_idx.names(), ref_idx.names(), 0)
-        meta["missing_in_reference"] = names.missing_in_reference
-        if names.missing_in_reference:
+        reference_names = set(ref_idx.names())
+        missing = [n for n in q_idx.names() if n not in reference_names]
+        meta["missing_in_reference"] = missing
+        if missing:
             logger.warning(
                 "%s %s -> %s: %d query frame(s) have no reference frame of the same name and no "
                 "match: %s",
                 dataset,
                 reference,
                 query,
-                len(names.missing_in_reference),
-                ", ".join(names.missing_in_reference[:10])
-                + (" ..." if len(names.missing_in_reference) > 10 else ""),
+                len(missing),
+                ", ".join(missing[:10]) + (" ..." if len(missing) > 10 else ""),
             )
     n_match = int(truth.has_match().sum())
     logger.info(

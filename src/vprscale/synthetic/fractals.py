@@ -30,7 +30,7 @@ import cv2
 import numpy as np
 
 from vprscale.defaults import as_float, as_int, merge_defaults
-from vprscale.io import atomic_path, save_json, save_text
+from vprscale.io import atomic_path, encode_jpeg, save_json, save_text
 from vprscale.log import logger
 
 DEFAULT_FRACTAL_CONF: dict[str, Any] = {
@@ -363,15 +363,6 @@ def render_instance(
     return image, record
 
 
-def _encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    ok, buf = cv2.imencode(
-        ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
-    )
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    return buf.tobytes()
-
-
 def _csv_text(columns: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
     buffer = io.StringIO()
     writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
@@ -451,7 +442,7 @@ def generate_fractal_store(
             def write(i: int, fractal=fractal, k=k, name=name) -> dict[str, Any]:
                 image, record = render_instance(conf, fractal, k, i)
                 with atomic_path(out_dir / "images" / name / f"{i:04d}.jpg") as tmp:
-                    tmp.write_bytes(_encode_jpeg(image, conf["jpeg_quality"]))
+                    tmp.write_bytes(encode_jpeg(image, conf["jpeg_quality"]))
                 return record
 
             instances = list(pool.map(write, range(per_class)))

@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 
 from vprscale.defaults import as_float, as_int, merge_defaults
-from vprscale.io import atomic_path, clear_generated, save_json
+from vprscale.io import atomic_path, clear_generated, encode_jpeg, save_json
 from vprscale.log import logger
 from vprscale.synthetic.world import Camera, Renderer, Variation, World, get_condition
 
@@ -118,16 +118,6 @@ def _write_bytes(path: Path, data: bytes) -> None:
         tmp.write_bytes(data)
 
 
-def _encode_jpeg(rgb: np.ndarray, quality: int) -> bytes:
-    """JPEG bytes of an RGB uint8 image."""
-    ok, buf = cv2.imencode(
-        ".jpg", cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), [cv2.IMWRITE_JPEG_QUALITY, quality]
-    )
-    if not ok:
-        raise ValueError("JPEG encoding failed")
-    return buf.tobytes()
-
-
 def _black_frame(rng: np.random.Generator, width: int, height: int) -> np.ndarray:
     """A (near-)black frame: a lens cap or an unlit night scene, with faint sensor noise."""
     level = rng.uniform(0.0, 5.0)
@@ -215,7 +205,7 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
             if defect == "garbage":
                 data = _garbage_bytes(image_rng)
             elif defect == "black":
-                data = _encode_jpeg(_black_frame(image_rng, width, height), conf["jpeg_quality"])
+                data = encode_jpeg(_black_frame(image_rng, width, height), conf["jpeg_quality"])
             else:
                 condition = get_condition(condition_name)
                 variation = Variation.generate(image_rng, world, condition, (s, s), 0.0)
@@ -226,7 +216,7 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
                 image = Renderer(world, condition, variation, (width, height)).render(
                     camera, 0.0, image_rng
                 )
-                data = _encode_jpeg(image, conf["jpeg_quality"])
+                data = encode_jpeg(image, conf["jpeg_quality"])
                 if defect == "truncated":
                     data = data[: int(len(data) * image_rng.uniform(0.3, 0.8))]
             _write_bytes(out_dir / rel, data)
