@@ -430,7 +430,7 @@ def train_stage(
         store_dir,
         n_classes,
     )
-    return train(
+    summary = train(
         conf,
         model,
         store_dir,
@@ -439,6 +439,17 @@ def train_stage(
         val_transform(spec.network, spec.input_size),
         num_workers=max(0, threads - 1),
     )
+    chance = 1.0 / n_classes
+    if summary.get("val_top1") is not None and summary["val_top1"] <= 1.5 * chance:
+        logger.warning(
+            "model %s: validation top-1 %.3f is at chance (%.3f for %d classes): it has learnt "
+            "nothing measurable; its rows are no better than its random-init control",
+            name,
+            summary["val_top1"],
+            chance,
+            n_classes,
+        )
+    return summary
 
 
 def download_weights(name: str, output: str | Path) -> Path:
