@@ -5,12 +5,13 @@ Usage::
     python bench/bench_bow.py [--data ../shared/data/gardens_point] [--reference day_left]
         [--query night_right] [--limit N] [--threads T] [--vocabulary-size K] [--top-k K]
 
-Runs every stage of :mod:`vprscale.bow` with the default config (overridable vocabulary size and
+Runs every stage of :mod:`vprscale.baselines.bow` with the default config (overridable vocabulary
+size and
 verification depth) on the reference traverse (default day_left) and the query traverse
 (default night_right), 200 frames each, in a temporary folder: SIFT extraction (images/s),
 vocabulary (k-means on the reference only), encoding (images/s), bow matching, and geometric
 verification (pairs/s). Prints R@1 within +-2 frames (frame i shows the place of frame i) and
-the ``auc`` (and ``auc_vprbench``) of :func:`vprscale.metrics.evaluate` for ``bow`` and
+the ``auc`` (and ``auc_vprbench``) of :func:`vprscale.eval.metrics.evaluate` for ``bow`` and
 ``bow_verified``, and the peak resident memory.
 """
 
@@ -53,8 +54,8 @@ def main(argv: list[str] | None = None) -> int:
 
     import faiss
 
-    from vprscale import bow
-    from vprscale.metrics import evaluate
+    from vprscale.baselines import bow
+    from vprscale.eval.metrics import evaluate
 
     threads = args.threads or os.cpu_count() or 1
     faiss.omp_set_num_threads(threads)

@@ -1,14 +1,15 @@
 """Encoder speed and memory, and the sequence post-stage on a Nordland-sized matrix.
 
-Encoders run through :func:`vprscale.encode.encode_stage` (as the workflow's encode_<name> rules
+Encoders run through :func:`vprscale.encoders.encode.encode_stage` (as the workflow's encode_<name>
+rules
 run them: streaming ``--chunk`` images at a time from an HDF5 feature file) on conv5/conv6 maps
 of ``--images`` images (256 x 13 x 13 each, post-ReLU-like random activations). Reported per
 encoder: images per second (best of ``--rounds``), and the peak of Python/numpy allocations
 (``tracemalloc``) during the stage, against the size of the maps it reads, so that bounded
 streaming shows: the peak stays at a few chunks, not the whole traverse. The crosslayer PCA fit
-(:func:`vprscale.encode.fit_stage`) is timed on its own.
+(:func:`vprscale.encoders.encode.fit_stage`) is timed on its own.
 
-The sequence post-stage (:func:`vprscale.sequence.sequence_stage`) runs on a ``--seq`` x
+The sequence post-stage (:func:`vprscale.match.sequence.sequence_stage`) runs on a ``--seq`` x
 ``--seq`` similarity matrix (3576 = the Nordland pair), including reading and writing the match
 files.
 
@@ -27,10 +28,10 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from vprscale.encode import encode_stage, fit_stage
 from vprscale.encoders import get_encoder
-from vprscale.matches import Matches, save_matches
-from vprscale.sequence import sequence_stage
+from vprscale.encoders.encode import encode_stage, fit_stage
+from vprscale.match.matchfile import Matches, save_matches
+from vprscale.match.sequence import sequence_stage
 
 
 def feature_file(path: Path, n: int, seed: int = 0) -> None:

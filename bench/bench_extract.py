@@ -5,11 +5,12 @@ over several rounds (this machine is shared and noisy; the best round of each is
 
 - plain: ``model(x)`` in eval mode under ``torch.inference_mode()``, model and batch in
   channels-last (the fastest plain configuration measured here);
-- vprscale: :func:`vprscale.nets.extract_features` returning every feature layer (conv3 ... fc8)
+- vprscale: :func:`vprscale.deep.nets.extract_features` returning every feature layer (conv3 ...
+fc8)
   from one pass, as the ``extract_features`` rule runs it (channels-last), including the copies
   of each layer into the default memory format;
 - vprscale + preprocessing: the same plus Caffe preprocessing of 50 uint8 images (resize to 256,
-  crop, BGR, mean) with :func:`vprscale.nets.preprocess.preprocess_batch`.
+  crop, BGR, mean) with :func:`vprscale.deep.nets.preprocess.preprocess_batch`.
 
     python bench/bench_extract.py [--network amosnet] [--rounds 5] [--threads 2] [--quick]
 
@@ -24,8 +25,8 @@ import time
 import numpy as np
 import torch
 
-from vprscale.nets import build_network, extract_features, network_layers
-from vprscale.nets.preprocess import preprocess_batch
+from vprscale.deep.nets import build_network, extract_features, network_layers
+from vprscale.deep.nets.preprocess import preprocess_batch
 
 
 def best_rate(fn, batch: int, repeats: int) -> float:

@@ -1,4 +1,5 @@
-"""Benchmark of vprscale.matching at conv3-sized AlexNet descriptors (13 x 13 x 256 = 43,264 dims).
+"""Benchmark of vprscale.match.similarity at conv3-sized AlexNet descriptors (13 x 13 x 256 =
+43,264 dims).
 
     python bench/bench_matching.py [--n 5000] [--dim 43264] [--chunk 1024] [--threads 2] [--quick]
 
@@ -52,7 +53,7 @@ import tracemalloc  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from vprscale.matching import similarity_matrix, topk_faiss  # noqa: E402
+from vprscale.match.similarity import similarity_matrix, topk_faiss  # noqa: E402
 
 MiB = 1024.0**2
 

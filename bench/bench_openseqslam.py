@@ -5,7 +5,8 @@ Usage::
     python bench/bench_openseqslam.py [--n 3576] [--threads T] [--repeat 1]
 
 Both variants get the same random 64x32 frames (uint8 patch-normalised frames for
-:mod:`vprscale.openseqslam`, the same values as float32 for :mod:`vprscale.seqslam`; the run times
+:mod:`vprscale.baselines.openseqslam`, the same values as float32 for
+:mod:`vprscale.baselines.seqslam`; the run times
 do not depend on the values). Prints the seconds of every step (difference matrix, contrast
 enhancement, sequence search including the best match and its score) and the total of the three
 per variant; the target is under 2 s for each on a 2-core machine. With ``--repeat`` each step
@@ -40,8 +41,8 @@ def main(argv: list[str] | None = None) -> int:
 
     import faiss
 
-    from vprscale import openseqslam as oss
-    from vprscale import seqslam as ss
+    from vprscale.baselines import openseqslam as oss
+    from vprscale.baselines import seqslam as ss
 
     threads = args.threads or os.cpu_count() or 1
     faiss.omp_set_num_threads(threads)
@@ -55,7 +56,7 @@ def main(argv: list[str] | None = None) -> int:
 
     results: dict[str, dict[str, float]] = {
         "OpenSeqSLAM-exact": {},
-        "improved (vprscale.seqslam)": {},
+        "improved (vprscale.baselines.seqslam)": {},
     }
     times = results["OpenSeqSLAM-exact"]
     D, times["difference matrix"] = _timed(
@@ -70,7 +71,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     del D, DD
 
-    times = results["improved (vprscale.seqslam)"]
+    times = results["improved (vprscale.baselines.seqslam)"]
     D, times["difference matrix"] = _timed(
         lambda: ss.difference_matrix(query_f32, reference_f32, conf["chunk_size"]), args.repeat
     )

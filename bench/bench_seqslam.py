@@ -46,7 +46,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import faiss
 
-    from vprscale import seqslam as ss
+    from vprscale.baselines import seqslam as ss
 
     threads = args.threads or os.cpu_count() or 1
     faiss.omp_set_num_threads(threads)

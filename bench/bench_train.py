@@ -1,15 +1,17 @@
-"""Benchmark of vprscale.train: training images/s of ``train_one_epoch`` against a bare loop.
+"""Benchmark of vprscale.deep.train: training images/s of ``train_one_epoch`` against a bare loop.
 
     python bench/bench_train.py [--store DIR] [--batch 50] [--iters 10] [--threads N]
                                 [--workers 0,2] [--device cpu|cuda] [--amp] [--channels-last]
                                 [--repeats 3] [--quick]
 
-Network: ``vprscale.nets.build_network("amosnet", 16)`` (AlexNet-style, 227x227 input) when
-``vprscale.nets`` is importable, else a small AlexNet-shaped net defined here. Rows of the table:
+Network: ``vprscale.deep.nets.build_network("amosnet", 16)`` (AlexNet-style, 227x227 input) when
+``vprscale.deep.nets`` is importable, else a small AlexNet-shaped net defined here. Rows of the
+table:
 
 * ``bare loop``: forward, cross-entropy, backward, SGD step over pre-made batches already on the
   device (the ceiling for this network, batch and device);
-* ``train_one_epoch (tensors)``: ``vprscale.train.train_one_epoch`` fed the same pre-made batches
+* ``train_one_epoch (tensors)``: ``vprscale.deep.train.train_one_epoch`` fed the same pre-made
+batches
   (a list as its loader), with the optimiser and schedule ``train`` builds: its overhead over
   the bare loop (statistics, scheduler, transfers) is the ratio;
 * ``data loader (W workers)``: ``StoreDataset`` + ``make_loader`` over a curated store (JPEG
@@ -71,7 +73,7 @@ import numpy as np  # noqa: E402
 import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
-from vprscale import train as T  # noqa: E402
+from vprscale.deep import train as T  # noqa: E402
 from vprscale.io import write_image  # noqa: E402
 
 STORE_SIZE, INPUT_SIZE, N_CLASSES, PER_CLASS = 256, 227, 16, 20
@@ -106,7 +108,7 @@ class SmallAlexNet(nn.Module):
 
 def build_model():
     try:
-        from vprscale.nets import build_network, train_transform, val_transform
+        from vprscale.deep.nets import build_network, train_transform, val_transform
     except ImportError:
         return SmallAlexNet(), simple_transform(True), simple_transform(False), "small AlexNet"
     model = build_network("amosnet", N_CLASSES)

@@ -95,7 +95,7 @@ sequence:                         # SeqSLAM's sequence search over a cnn row's s
 
 methods: [seqslam, seqslam_improved, sad, bow, bow_verified, cnn]   # run on every pair
 
-bow:                              # SIFT bag-of-words (vprscale.bow.DEFAULT_BOW_CONF)
+bow:                              # SIFT bag-of-words (vprscale.baselines.bow.DEFAULT_BOW_CONF)
   vocabulary_size: 1000           # k-means on the reference traverse's RootSIFT descriptors
   verify_top_k: 10                # bow candidates re-ranked by RANSAC inliers (bow_verified)
 

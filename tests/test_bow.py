@@ -10,10 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vprscale import bow
+from vprscale.baselines import bow
+from vprscale.eval.metrics import evaluate
 from vprscale.io import write_image
-from vprscale.matches import Matches, load_matches, save_matches
-from vprscale.metrics import evaluate
+from vprscale.match.matchfile import Matches, load_matches, save_matches
 
 GARDENS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gardens_point"
 FULL = {"mode": "full", "k": 100, "chunk_size": 1024}

@@ -1,4 +1,4 @@
-"""Reading .caffemodel files without Caffe (vprscale.nets.caffemodel).
+"""Reading .caffemodel files without Caffe (vprscale.deep.nets.caffemodel).
 
 The files are written byte by byte by the minimal protobuf encoder below, one per format Caffe
 has used: new-style ``layer`` with ``shape`` and packed floats, the same with unpacked values,
@@ -11,9 +11,9 @@ import numpy as np
 import pytest
 import torch
 
-from vprscale.nets import build_network
-from vprscale.nets.alexnet import FC, AlexNetStyle, Conv, Pool, ReLU
-from vprscale.nets.caffemodel import (
+from vprscale.deep.nets import build_network
+from vprscale.deep.nets.alexnet import FC, AlexNetStyle, Conv, Pool, ReLU
+from vprscale.deep.nets.caffemodel import (
     CaffeModelError,
     load_caffe_weights,
     read_blobproto,

@@ -11,8 +11,8 @@ import cv2
 import numpy as np
 import pytest
 
-import vprscale.curate as cu
-from vprscale.curate import (
+import vprscale.deep.curate as cu
+from vprscale.deep.curate import (
     COUNTS_COLUMNS,
     MANIFEST_COLUMNS,
     REASONS,

@@ -23,9 +23,9 @@ from vprscale.datasets.index import is_image_file, list_images, load_index, save
 from vprscale.datasets.loader import DataError
 from vprscale.datasets.tracking import check_inputs
 from vprscale.defaults import as_int
-from vprscale.evaluate import check_matches_fit
-from vprscale.matches import Matches
-from vprscale.matching import TopK
+from vprscale.eval.evaluate import check_matches_fit
+from vprscale.match.matchfile import Matches
+from vprscale.match.similarity import TopK
 from vprscale.synthetic import generate_route_benchmark
 
 

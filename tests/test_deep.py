@@ -103,7 +103,7 @@ def test_feature_cache_layout(deep_run):
 def test_hybridnet_starts_from_the_fractal_caffenet(deep_run):
     import torch
 
-    from vprscale.models import initial_model
+    from vprscale.deep.models import initial_model
 
     config = yaml.safe_load((deep_run / "config.yaml").read_text())
     config["fractals"] = config.get("fractals", {})

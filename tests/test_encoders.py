@@ -11,12 +11,12 @@ import pytest
 import yaml
 from test_workflow import SNAKEFILE, read_table, snakemake, write_config
 
-from vprscale.encode import encode_stage, encoder_specs, fit_stage, load_state
 from vprscale.encoders import get_encoder, normalise
 from vprscale.encoders.crosslayer import interior, local_features
+from vprscale.encoders.encode import encode_stage, encoder_specs, fit_stage, load_state
 from vprscale.encoders.pca import fit_pca
 from vprscale.encoders.pooling import cell_bounds, multiscale_pool, pyramid_cells
-from vprscale.tables import encoder_comparison
+from vprscale.eval.tables import encoder_comparison
 
 # VPR-Bench's AMOSNet.py slices of the 13 x 13 conv5 map, copied by hand from its 30 lines:
 # S=1 the whole map; S=2 0:6, 7:12; S=3 0:4, 5:8, 9:12; S=4 0:3, 4:6, 7:9, 10:12.

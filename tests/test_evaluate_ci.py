@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 from vprscale.datasets.groundtruth import frame_aligned, save_ground_truth
-from vprscale.evaluate import evaluate_stage
-from vprscale.matches import Matches, save_matches
-from vprscale.metrics import (
+from vprscale.eval.evaluate import evaluate_stage
+from vprscale.eval.metrics import (
     BOOTSTRAP_METRICS,
     auc,
     auc_vprbench,
@@ -23,7 +22,8 @@ from vprscale.metrics import (
     ci_columns,
     evaluate,
 )
-from vprscale.tables import CI_COLUMNS, dataset_table_stage
+from vprscale.eval.tables import CI_COLUMNS, dataset_table_stage
+from vprscale.match.matchfile import Matches, save_matches
 
 T, F = True, False
 

@@ -1,11 +1,17 @@
-"""vprscale.matching against direct numpy formulas."""
+"""vprscale.match.similarity against direct numpy formulas."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from vprscale.matching import METRICS, TopK, similarity_matrix, topk_faiss, topk_from_similarity
+from vprscale.match.similarity import (
+    METRICS,
+    TopK,
+    similarity_matrix,
+    topk_faiss,
+    topk_from_similarity,
+)
 
 
 def _data(n_q=7, n_r=11, dim=16, seed=0):

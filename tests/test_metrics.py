@@ -1,4 +1,4 @@
-"""Hand-computed checks of vprscale.metrics (the arithmetic is spelled out in the comments)."""
+"""Hand-computed checks of vprscale.eval.metrics (the arithmetic is spelled out in the comments)."""
 
 from __future__ import annotations
 
@@ -8,8 +8,7 @@ import scipy.sparse as sp
 from sklearn.metrics import auc as sk_auc
 from sklearn.metrics import precision_recall_curve
 
-from vprscale.matching import TopK, topk_from_similarity
-from vprscale.metrics import (
+from vprscale.eval.metrics import (
     BestMatches,
     auc,
     auc_vprbench,
@@ -19,6 +18,7 @@ from vprscale.metrics import (
     recall_at_100_precision,
     recall_at_k,
 )
+from vprscale.match.similarity import TopK, topk_from_similarity
 
 T, F = True, False
 

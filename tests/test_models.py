@@ -2,7 +2,7 @@
 
 import pytest
 
-from vprscale.models import cnn_layers, cnn_models, weights_label
+from vprscale.deep.models import cnn_layers, cnn_models, weights_label
 
 MODELS = {
     "fractal_caffenet": {"network": "caffenet", "train_on": "fractaldb"},
@@ -64,7 +64,7 @@ def _caffenet_file(path, seed=0):
     import numpy as np
     from test_caffemodel import layer, net
 
-    from vprscale.nets import build_network
+    from vprscale.deep.nets import build_network
 
     rng = np.random.default_rng(seed)
     model = build_network("caffenet", num_classes=1000, input_size=227)
@@ -84,9 +84,9 @@ def test_download_weights_checks_the_sha1_and_loads_into_a_trained_model(tmp_pat
 
     import torch
 
-    from vprscale import models
     from vprscale.datasets.registry import Download
-    from vprscale.models import download_weights, initial_model
+    from vprscale.deep import models
+    from vprscale.deep.models import download_weights, initial_model
 
     src = tmp_path / "published.caffemodel"
     blobs = _caffenet_file(src)

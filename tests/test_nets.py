@@ -1,4 +1,5 @@
-"""The networks (vprscale.nets.alexnet) and Caffe preprocessing (vprscale.nets.preprocess)."""
+"""The networks (vprscale.deep.nets.alexnet) and Caffe preprocessing
+(vprscale.deep.nets.preprocess)."""
 
 import math
 
@@ -6,7 +7,7 @@ import numpy as np
 import pytest
 import torch
 
-from vprscale.nets import (
+from vprscale.deep.nets import (
     CAFFE_MEAN_BGR,
     NETWORKS,
     PAPER_LAYER_NAME,
@@ -20,7 +21,7 @@ from vprscale.nets import (
     train_transform,
     val_transform,
 )
-from vprscale.nets.alexnet import FC, AlexNetStyle, Conv, Pool, ReLU
+from vprscale.deep.nets.alexnet import FC, AlexNetStyle, Conv, Pool, ReLU
 
 _CACHE: dict = {}
 

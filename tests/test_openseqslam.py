@@ -16,8 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vprscale import openseqslam as oss
-from vprscale import seqslam as ss
+from vprscale.baselines import openseqslam as oss
+from vprscale.baselines import seqslam as ss
 
 NORDLAND = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "nordland_64x32"
 F32 = np.float32

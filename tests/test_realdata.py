@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from vprscale import metrics
-from vprscale import seqslam as sq
+from vprscale.baselines import seqslam as sq
 from vprscale.datasets import load_dataset
+from vprscale.eval import metrics
 
 
 @pytest.fixture(scope="module")

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vprscale import seqslam as ss
+from vprscale.baselines import seqslam as ss
 
 GARDENS = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "gardens_point"
 

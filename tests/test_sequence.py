@@ -1,10 +1,10 @@
-"""Sequence matching over any method's similarity matrix (vprscale.sequence)."""
+"""Sequence matching over any method's similarity matrix (vprscale.match.sequence)."""
 
 import numpy as np
 import pytest
 
-from vprscale.matches import Matches, TopK, load_matches, save_matches
-from vprscale.sequence import sequence_conf, sequence_runs, sequence_stage
+from vprscale.match.matchfile import Matches, TopK, load_matches, save_matches
+from vprscale.match.sequence import sequence_conf, sequence_runs, sequence_stage
 
 CONFIG = {
     "seqslam": {"sequence_length": 10, "enhance_window": 10, "v_min": 0.8, "v_max": 1.2},

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 import yaml
 
-from vprscale.metrics import BOOTSTRAP_METRICS, ci_columns
-from vprscale.tables import (
+from vprscale.eval.metrics import BOOTSTRAP_METRICS, ci_columns
+from vprscale.eval.tables import (
     AUC_CAPTION,
     CI_COLUMNS,
     dataset_table_stage,

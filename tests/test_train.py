@@ -1,4 +1,4 @@
-"""Tests of vprscale.train on a tiny curated store (4 classes x 10 colour-coded 32x32 JPEGs).
+"""Tests of vprscale.deep.train on a tiny curated store (4 classes x 10 colour-coded 32x32 JPEGs).
 
 The kill-and-resume and DDP tests run training in subprocesses through this file's ``main()``
 (``python tests/test_train.py ...``, and the same under torchrun), with one torch thread, so
@@ -26,7 +26,7 @@ import torch
 import yaml
 from torch import nn
 
-from vprscale import train as T
+from vprscale.deep import train as T
 from vprscale.io import write_image
 
 N_CLASSES, PER_CLASS, N_VAL, SIZE = 4, 10, 2, 32

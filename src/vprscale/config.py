@@ -109,7 +109,7 @@ def validate_config(config: dict[str, Any], schema: str | Path | dict = DEFAULT_
     if errors:
         lines = [_format(e) for e in errors]
         raise ConfigError("invalid config:\n  " + "\n  ".join(lines))
-    from vprscale.seqslam import merge_conf
+    from vprscale.baselines.seqslam import merge_conf
 
     _check_generator("seqslam", config["seqslam"], merge_conf)
     for name, dconf in config["datasets"].items():

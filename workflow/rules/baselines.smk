@@ -1,6 +1,6 @@
 # Classical baselines: SeqSLAM exactly as OpenSeqSLAM (seqslam: its own uint8 preprocessing and
 # difference matrix), and vprscale's improved SeqSLAM (seqslam_improved) and single-image SAD over
-# one shared difference matrix of float z-scores (vprscale.baselines).
+# one shared difference matrix of float z-scores (vprscale.baselines.stages).
 
 
 rule openseqslam_preprocess:

@@ -1,4 +1,4 @@
-# SIFT bag-of-words (vprscale.bow), the paper's FAB-MAP-style baseline: methods bow (tf-idf
+# SIFT bag-of-words (vprscale.baselines.bow), the paper's FAB-MAP-style baseline: methods bow (tf-idf
 # cosine) and bow_verified (the bow candidates re-ranked by RANSAC inliers). The vocabulary and
 # the idf come from the pair's reference traverse only, never from a query.
 

@@ -31,11 +31,11 @@ from vprscale.datasets import (
 )  # noqa: E402
 from vprscale.datasets.loader import ground_truth_conf  # noqa: E402
 
-from vprscale.bow import EXTRACT_KEYS as BOW_EXTRACT_KEYS, merge_bow_conf  # noqa: E402
+from vprscale.baselines.bow import EXTRACT_KEYS as BOW_EXTRACT_KEYS, merge_bow_conf  # noqa: E402
 from vprscale.datasets.tracking import check_inputs  # noqa: E402
-from vprscale.encode import cnn_rows, encoder_specs  # noqa: E402
-from vprscale.sequence import sequence_conf, sequence_runs  # noqa: E402
-from vprscale.models import (
+from vprscale.encoders.encode import cnn_rows, encoder_specs  # noqa: E402
+from vprscale.match.sequence import sequence_conf, sequence_runs  # noqa: E402
+from vprscale.deep.models import (
     WEIGHT_FILES,
     caffemodel_path,
     check_models,
@@ -66,7 +66,7 @@ PIXEL_METHODS = [m for m in METHODS if m != "cnn"]
 MODELS = model_specs(config)
 FRACTALS = config["fractals"]
 CNN_MODELS = cnn_models(config) if "cnn" in METHODS else []
-# encoder "none" is a layer's flattened activations; the others are config encoders: (vprscale.encode)
+# encoder "none" is a layer's flattened activations; the others are config encoders: (vprscale.encoders.encode)
 ENCODERS = ["none", *ENCODER_SPECS]
 
 

@@ -1,4 +1,4 @@
-# Encoders (vprscale.encode): cached layer activations -> one descriptor per image, per (dataset,
+# Encoders (vprscale.encoders.encode): cached layer activations -> one descriptor per image, per (dataset,
 # traverse, model, encoder). One rule per configured encoder (encode_<name>), plus fit_<name> for
 # an encoder that is fitted (e.g. crosslayer's PCA), on the pair's reference traverse only.
 for name, spec in ENCODER_SPECS.items():
@@ -67,7 +67,7 @@ for name, spec in ENCODER_SPECS.items():
                 "../scripts/encode.py"
 
 
-# Sequence matching over a cnn row's similarity matrix (vprscale.sequence): method cnn+seq.
+# Sequence matching over a cnn row's similarity matrix (vprscale.match.sequence): method cnn+seq.
 rule match_sequence:
     input:
         "results/matches/{dataset}/{reference}/{query}/cnn/{model}/{layer}/{encoder}.npz",

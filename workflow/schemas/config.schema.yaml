@@ -35,14 +35,14 @@ properties:
         generate: {description: Generator settings (vprscale.synthetic.fractals.DEFAULT_FRACTAL_CONF)., type: object, default: {}}
   curate:
     description: >
-      SPED-style curation of every webcam archive (vprscale.curate.DEFAULT_CURATE_CONF): black,
+      SPED-style curation of every webcam archive (vprscale.deep.curate.DEFAULT_CURATE_CONF): black,
       corrupted, flat and repeated frames removed, months selected, cameras with too few images
       dropped, train/validation split, resized once into results/curated/<archive>/.
     type: object
     default: {}
   train:
     description: >
-      Training settings shared by every model with train_on (vprscale.train.DEFAULT_TRAIN_CONF):
+      Training settings shared by every model with train_on (vprscale.deep.train.DEFAULT_TRAIN_CONF):
       seed, iterations, batch_size, lr, lr_step, gamma, momentum, weight_decay, ... A model's own
       train: entry is merged over these.
     type: object
@@ -50,7 +50,7 @@ properties:
   models:
     description: >
       Networks to extract features from, by a name of your choice (used in result paths): an
-      architecture and where its weights come from (vprscale.models).
+      architecture and where its weights come from (vprscale.deep.models).
     type: object
     default: {}
     propertyNames: {pattern: "^[A-Za-z0-9_]+$"}
@@ -82,7 +82,7 @@ properties:
       encode_chunk: {description: Images per chunk when encoders stream over the cached activations (bounds memory)., type: integer, minimum: 1, default: 256}
   encoders:
     description: >
-      Encoders of the cached conv activations (vprscale.encode, vprscale.encoders), by registered
+      Encoders of the cached conv activations (vprscale.encoders.encode, vprscale.encoders), by registered
       name: multiscale (the paper's pyramid max pooling), crosslayer (cross-convolutional-layer
       pooling), holistic (SPoC sum / MAC max pooling), or one of your own registered by its plugin
       file. Each entry holds the encoder's own conf keys (checked against its default_conf) and
@@ -103,7 +103,7 @@ properties:
           items: {type: string, pattern: "^[a-z0-9]+(\\+[a-z0-9]+)*$"}
   sequence:
     description: >
-      Sequence matching over descriptor methods (vprscale.sequence): SeqSLAM's contrast
+      Sequence matching over descriptor methods (vprscale.match.sequence): SeqSLAM's contrast
       enhancement and trajectory search run on a cnn row's full similarity matrix, reported as
       method cnn+seq with the same network, layer, encoder and weights labels.
     type: object
@@ -141,7 +141,7 @@ properties:
     default: [seqslam, seqslam_improved, sad]
   bow:
     description: >
-      SIFT bag-of-words settings (vprscale.bow.DEFAULT_BOW_CONF, checked by merge_bow_conf):
+      SIFT bag-of-words settings (vprscale.baselines.bow.DEFAULT_BOW_CONF, checked by merge_bow_conf):
       extractor, rootsift, resize_max, max_keypoints, contrast_threshold, edge_threshold,
       vocabulary_size, max_descriptors, kmeans_niter, seed, verify_top_k, ratio, geometry
       (fundamental | homography), ransac_threshold, ransac_confidence, ransac_max_iters.
@@ -277,7 +277,7 @@ definitions:
     additionalProperties: false
     required: [network]
     properties:
-      network: {description: Architecture (vprscale.nets.NETWORKS)., enum: [amosnet, hybridnet, caffenet, placenet]}
+      network: {description: Architecture (vprscale.deep.nets.NETWORKS)., enum: [amosnet, hybridnet, caffenet, placenet]}
       seed: {description: Seed of the random initialisation., type: integer, minimum: 0, default: 0}
       init:
         description: >

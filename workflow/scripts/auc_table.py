@@ -1,7 +1,7 @@
-"""Merge the dataset tables into results/tables/auc.csv (vprscale.tables.merge_tables)."""
+"""Merge the dataset tables into results/tables/auc.csv (vprscale.eval.tables.merge_tables)."""
 
+from vprscale.eval.tables import merge_tables
 from vprscale.log import run_logged
-from vprscale.tables import merge_tables
 
 sm = snakemake  # noqa: F821
 run_logged(sm.log[0], merge_tables, list(sm.input), sm.output[0])

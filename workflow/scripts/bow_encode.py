@@ -1,7 +1,8 @@
-"""tf-idf BoW vectors of one traverse (vprscale.bow.bow_encode_stage); a query's idf is read
+"""tf-idf BoW vectors of one traverse (vprscale.baselines.bow.bow_encode_stage); a query's idf is
+read
 from its reference's BoW file."""
 
-from vprscale.bow import bow_encode_stage, merge_bow_conf
+from vprscale.baselines.bow import bow_encode_stage, merge_bow_conf
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

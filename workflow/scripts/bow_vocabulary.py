@@ -1,6 +1,7 @@
-"""The visual vocabulary of a reference traverse (vprscale.bow.vocabulary_traverse_stage)."""
+"""The visual vocabulary of a reference traverse
+(vprscale.baselines.bow.vocabulary_traverse_stage)."""
 
-from vprscale.bow import vocabulary_traverse_stage
+from vprscale.baselines.bow import vocabulary_traverse_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

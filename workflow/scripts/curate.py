@@ -1,8 +1,8 @@
-"""Curate one webcam archive (vprscale.curate.curate)."""
+"""Curate one webcam archive (vprscale.deep.curate.curate)."""
 
 from pathlib import Path
 
-from vprscale.curate import curate
+from vprscale.deep.curate import curate
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

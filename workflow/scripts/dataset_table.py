@@ -1,7 +1,7 @@
-"""One dataset's AUC table as CSV, Markdown and HTML (vprscale.tables.dataset_table_stage)."""
+"""One dataset's AUC table as CSV, Markdown and HTML (vprscale.eval.tables.dataset_table_stage)."""
 
+from vprscale.eval.tables import dataset_table_stage
 from vprscale.log import run_logged
-from vprscale.tables import dataset_table_stage
 
 sm = snakemake  # noqa: F821
 run_logged(

@@ -1,6 +1,6 @@
-"""Encode one traverse's cached activations (vprscale.encode.encode_stage)."""
+"""Encode one traverse's cached activations (vprscale.encoders.encode.encode_stage)."""
 
-from vprscale.encode import encode_stage
+from vprscale.encoders.encode import encode_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,7 +1,7 @@
-"""The encoder comparison of one dataset (vprscale.tables.encoder_table_stage)."""
+"""The encoder comparison of one dataset (vprscale.eval.tables.encoder_table_stage)."""
 
+from vprscale.eval.tables import encoder_table_stage
 from vprscale.log import run_logged
-from vprscale.tables import encoder_table_stage
 
 sm = snakemake  # noqa: F821
 run_logged(

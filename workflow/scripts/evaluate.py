@@ -1,6 +1,6 @@
-"""Evaluate one match file (vprscale.evaluate.evaluate_stage); cnn rules pass their labels."""
+"""Evaluate one match file (vprscale.eval.evaluate.evaluate_stage); cnn rules pass their labels."""
 
-from vprscale.evaluate import evaluate_stage
+from vprscale.eval.evaluate import evaluate_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,6 +1,6 @@
-"""Evaluate every layer of one model on one pair (vprscale.evaluate.evaluate_many_stage)."""
+"""Evaluate every layer of one model on one pair (vprscale.eval.evaluate.evaluate_many_stage)."""
 
-from vprscale.evaluate import evaluate_many_stage
+from vprscale.eval.evaluate import evaluate_many_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,6 +1,6 @@
-"""Per-layer features of one traverse (vprscale.extract.extract_stage)."""
+"""Per-layer features of one traverse (vprscale.deep.extract.extract_stage)."""
 
-from vprscale.extract import extract_stage
+from vprscale.deep.extract import extract_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

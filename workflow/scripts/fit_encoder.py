@@ -1,6 +1,6 @@
-"""Fit an encoder on the reference traverse's activations (vprscale.encode.fit_stage)."""
+"""Fit an encoder on the reference traverse's activations (vprscale.encoders.encode.fit_stage)."""
 
-from vprscale.encode import fit_stage
+from vprscale.encoders.encode import fit_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

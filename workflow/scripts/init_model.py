@@ -1,7 +1,7 @@
-"""Initial weights of a model that is not trained (vprscale.models.init_stage)."""
+"""Initial weights of a model that is not trained (vprscale.deep.models.init_stage)."""
 
+from vprscale.deep.models import init_stage
 from vprscale.log import run_logged
-from vprscale.models import init_stage
 
 sm = snakemake  # noqa: F821
 inputs = dict(sm.input.items())

@@ -1,6 +1,6 @@
-"""bow matches of a pair (vprscale.bow.bow_match_stage)."""
+"""bow matches of a pair (vprscale.baselines.bow.bow_match_stage)."""
 
-from vprscale.bow import bow_match_stage
+from vprscale.baselines.bow import bow_match_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,7 +1,7 @@
 """cnn matches of every row (layer x encoder) of one model on one pair
-(vprscale.extract.cnn_match_rows_stage)."""
+(vprscale.deep.extract.cnn_match_rows_stage)."""
 
-from vprscale.extract import cnn_match_rows_stage
+from vprscale.deep.extract import cnn_match_rows_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,6 +1,6 @@
-"""Single-image SAD matches (vprscale.baselines.sad_stage)."""
+"""Single-image SAD matches (vprscale.baselines.stages.sad_stage)."""
 
-from vprscale.baselines import sad_stage
+from vprscale.baselines.stages import sad_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

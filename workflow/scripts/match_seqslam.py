@@ -1,6 +1,6 @@
-"""SeqSLAM matches exactly as OpenSeqSLAM (vprscale.baselines.seqslam_stage)."""
+"""SeqSLAM matches exactly as OpenSeqSLAM (vprscale.baselines.stages.seqslam_stage)."""
 
-from vprscale.baselines import seqslam_stage
+from vprscale.baselines.stages import seqslam_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,6 +1,6 @@
-"""vprscale's improved SeqSLAM matches (vprscale.baselines.seqslam_improved_stage)."""
+"""vprscale's improved SeqSLAM matches (vprscale.baselines.stages.seqslam_improved_stage)."""
 
-from vprscale.baselines import seqslam_improved_stage
+from vprscale.baselines.stages import seqslam_improved_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,6 +1,7 @@
-"""OpenSeqSLAM's difference matrix of a pair (vprscale.baselines.openseqslam_difference_stage)."""
+"""OpenSeqSLAM's difference matrix of a pair
+(vprscale.baselines.stages.openseqslam_difference_stage)."""
 
-from vprscale.baselines import openseqslam_difference_stage
+from vprscale.baselines.stages import openseqslam_difference_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,6 +1,7 @@
-"""OpenSeqSLAM's preprocessing of one traverse (vprscale.baselines.openseqslam_preprocess_stage)."""
+"""OpenSeqSLAM's preprocessing of one traverse
+(vprscale.baselines.stages.openseqslam_preprocess_stage)."""
 
-from vprscale.baselines import openseqslam_preprocess_stage
+from vprscale.baselines.stages import openseqslam_preprocess_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

@@ -1,6 +1,6 @@
-"""SAD difference matrix of a traverse pair (vprscale.baselines.difference_stage)."""
+"""SAD difference matrix of a traverse pair (vprscale.baselines.stages.difference_stage)."""
 
-from vprscale.baselines import difference_stage
+from vprscale.baselines.stages import difference_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

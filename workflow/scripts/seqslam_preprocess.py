@@ -1,6 +1,6 @@
-"""Preprocess one traverse for SeqSLAM/SAD (vprscale.baselines.preprocess_stage)."""
+"""Preprocess one traverse for SeqSLAM/SAD (vprscale.baselines.stages.preprocess_stage)."""
 
-from vprscale.baselines import preprocess_stage
+from vprscale.baselines.stages import preprocess_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

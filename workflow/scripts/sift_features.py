@@ -1,6 +1,6 @@
-"""SIFT features of one traverse (vprscale.bow.sift_traverse_stage)."""
+"""SIFT features of one traverse (vprscale.baselines.bow.sift_traverse_stage)."""
 
-from vprscale.bow import sift_traverse_stage
+from vprscale.baselines.bow import sift_traverse_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

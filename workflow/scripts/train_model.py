@@ -1,9 +1,9 @@
-"""Train a model on its curated store (vprscale.models.train_stage)."""
+"""Train a model on its curated store (vprscale.deep.models.train_stage)."""
 
 from pathlib import Path
 
+from vprscale.deep.models import train_stage
 from vprscale.log import run_logged
-from vprscale.models import train_stage
 
 sm = snakemake  # noqa: F821
 inputs = dict(sm.input.items())

@@ -1,6 +1,7 @@
-"""bow_verified matches: geometric verification of bow candidates (vprscale.bow.verify_stage)."""
+"""bow_verified matches: geometric verification of bow candidates
+(vprscale.baselines.bow.verify_stage)."""
 
-from vprscale.bow import merge_bow_conf, verify_stage
+from vprscale.baselines.bow import merge_bow_conf, verify_stage
 from vprscale.log import run_logged
 
 sm = snakemake  # noqa: F821

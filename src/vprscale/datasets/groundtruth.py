@@ -4,7 +4,7 @@ Conventions: every matrix is shaped ``(n_queries, n_references)``; ``hard[q, r]`
 reference ``r`` shows the same place as query ``q``. ``soft`` (optional) is a superset of
 ``hard``: references close enough that matching them is not an error, but not required either.
 Evaluation ignores soft-but-not-hard references (VPR_Tutorial's convention), see
-:mod:`vprscale.metrics`.
+:mod:`vprscale.eval.metrics`.
 
 Three kinds of ground truth are supported:
 

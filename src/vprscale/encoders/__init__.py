@@ -21,7 +21,8 @@ Built-in encoders (names as in ``auc.csv``): ``multiscale``, ``holistic`` and ``
 flattened activations) is the cnn method itself and is not an encoder here.
 
 Every encoder's conf has ``metric`` (cosine, l2 or l1: how its descriptors are compared). The
-workflow reads the config's ``encoders:`` section through :func:`vprscale.encode.encoder_specs`.
+workflow reads the config's ``encoders:`` section through
+:func:`vprscale.encoders.encode.encoder_specs`.
 """
 
 from __future__ import annotations

@@ -1,8 +1,9 @@
 """Workflow stages of the classical baselines: SeqSLAM (two variants) and single-image SAD.
 
-``seqslam`` is OpenSeqSLAM exactly (:mod:`vprscale.openseqslam`: uint8 patch-normalised images,
+``seqslam`` is OpenSeqSLAM exactly (:mod:`vprscale.baselines.openseqslam`: uint8 patch-normalised
+images,
 its difference matrix, contrast enhancement and search); ``seqslam_improved`` is vprscale's
-variant (:mod:`vprscale.seqslam`, its departures (a)-(g)), which shares the SAD method's
+variant (:mod:`vprscale.baselines.seqslam`, its departures (a)-(g)), which shares the SAD method's
 preprocessing and difference matrix::
 
     traverse -> OpenSeqSLAM's uint8 images    baselines/{d}/{traverse}/openseqslam_input.npy
@@ -24,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vprscale import seqslam as sq
+from vprscale.baselines import seqslam as sq
 from vprscale.datasets.index import load_index
 from vprscale.io import save_npy
 from vprscale.log import logger
-from vprscale.matches import Matches, match_descriptors, save_matches
+from vprscale.match.matchfile import Matches, match_descriptors, save_matches
 
 
 def seqslam_conf(config: dict) -> dict:
@@ -85,7 +86,7 @@ def openseqslam_preprocess_stage(
     config: dict, index_file: str | Path, output: str | Path, threads: int = 1
 ) -> np.ndarray:
     """OpenSeqSLAM's preprocessing of one traverse: ``(N, h, w)`` uint8 (rgb2gray, patches)."""
-    from vprscale import openseqslam as osq
+    from vprscale.baselines import openseqslam as osq
 
     index = load_index(index_file)
     paths = index.verify()
@@ -99,7 +100,7 @@ def openseqslam_difference_stage(
     config: dict, query_input: str | Path, reference_input: str | Path, output: str | Path
 ) -> np.ndarray:
     """OpenSeqSLAM's difference matrix ``(Q, R)``: integer SAD / number of references."""
-    from vprscale import openseqslam as osq
+    from vprscale.baselines import openseqslam as osq
 
     query, reference = np.load(query_input), np.load(reference_input)
     t0 = time.perf_counter()
@@ -117,7 +118,7 @@ def seqslam_stage(
     The first and last ``ds/2`` queries get no match, as in OpenSeqSLAM: their similarity rows are
     ``-inf`` (no candidate: never accepted, not recalled at any K). Confidence = ``1 - min/min2``.
     """
-    from vprscale import openseqslam as osq
+    from vprscale.baselines import openseqslam as osq
 
     conf = seqslam_conf(config)
     D = np.load(difference)
@@ -138,7 +139,8 @@ def seqslam_stage(
 def seqslam_improved_stage(
     config: dict, difference: str | Path, output: str | Path, threads: int = 1
 ) -> Matches:
-    """``seqslam_improved`` matches: vprscale's SeqSLAM (:mod:`vprscale.seqslam`) over the SAD
+    """``seqslam_improved`` matches: vprscale's SeqSLAM (:mod:`vprscale.baselines.seqslam`) over
+    the SAD
     difference matrix of float z-scores.
 
     The sequence search runs in ``threads`` threads (the rule's ``threads:``).

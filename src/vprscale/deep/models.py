@@ -129,7 +129,7 @@ def weights_label(config: dict, name: str, _seen: tuple[str, ...] = ()) -> str:
 
 def check_models(config: dict) -> None:
     """Semantic checks of the ``models`` and ``cnn`` sections; raise ValueError naming the key."""
-    from vprscale.nets import NETWORKS, network_layers
+    from vprscale.deep.nets import NETWORKS, network_layers
 
     specs = model_specs(config)
     stores = set(config.get("webcams", {})) | set(config.get("fractals", {}))
@@ -203,8 +203,8 @@ _PAPER_ALIASES = {"conv6": "fc6", "fc6": "conv6"}
 
 
 def _all_layers(network: str) -> list[str]:
-    from vprscale.nets import get_network_spec
-    from vprscale.nets.alexnet import FC, Conv
+    from vprscale.deep.nets import get_network_spec
+    from vprscale.deep.nets.alexnet import FC, Conv
 
     return [x.name for x in get_network_spec(network).layers if isinstance(x, Conv | FC)]
 
@@ -218,10 +218,11 @@ def cnn_models(config: dict) -> list[str]:
 def cnn_layers(config: dict, model: str) -> list[str]:
     """The layers of ``model`` that are extracted and matched, in network order.
 
-    ``cnn.layers`` (default: all of the network's, :func:`vprscale.nets.network_layers`) is read
+    ``cnn.layers`` (default: all of the network's, :func:`vprscale.deep.nets.network_layers`) is
+    read
     through the paper's naming: ``conv6`` on CaffeNet/PlaceNet means ``fc6`` and vice versa.
     """
-    from vprscale.nets import network_layers
+    from vprscale.deep.nets import network_layers
 
     available = network_layers(model_specs(config)[model].network)
     wanted = config.get("cnn", {}).get("layers")
@@ -250,7 +251,7 @@ def _meta(config: dict, name: str, num_classes: int) -> dict:
 
 
 def model_input_scale(spec: ModelSpec) -> float:
-    from vprscale.nets.alexnet import PIXEL_STD
+    from vprscale.deep.nets.alexnet import PIXEL_STD
 
     return 1.0 / PIXEL_STD if spec.init == "kaiming" else 1.0
 
@@ -268,13 +269,13 @@ def save_model(path: str | Path, model, meta: dict) -> None:
 def load_model(path: str | Path):
     """The network of a model file and its meta (``network``, ``num_classes``, ``input_size``).
 
-    Reads the files :func:`save_model` writes and those :func:`vprscale.train.train` writes
+    Reads the files :func:`save_model` writes and those :func:`vprscale.deep.train.train` writes
     (``state_dict`` with the network's ``conf``); refuses a state dict that does not fit the
     architecture, naming the layer, both shapes and the file.
     """
     import torch
 
-    from vprscale.nets import build_network, check_checkpoint_fits
+    from vprscale.deep.nets import build_network, check_checkpoint_fits
 
     path = Path(path)
     if not path.is_file():
@@ -322,8 +323,8 @@ def initial_model(
     """
     import torch
 
-    from vprscale.nets import NETWORKS, build_network
-    from vprscale.nets.caffemodel import load_caffe_weights, read_caffemodel
+    from vprscale.deep.nets import NETWORKS, build_network
+    from vprscale.deep.nets.caffemodel import load_caffe_weights, read_caffemodel
 
     spec = model_specs(config)[name]
     n = num_classes or spec.num_classes or NETWORKS[spec.network].num_classes
@@ -385,7 +386,7 @@ def train_stage(
     caffemodel: str | Path | None = None,
     threads: int = 1,
 ) -> dict:
-    """Train model ``name`` on its curated store (:func:`vprscale.train.train`).
+    """Train model ``name`` on its curated store (:func:`vprscale.deep.train.train`).
 
     ``out_dir/model.pt`` is written last. A ``checkpoint.pt`` left by a killed run with the same
     settings is resumed; one written with other settings (the job reran because they changed) is
@@ -393,8 +394,8 @@ def train_stage(
     """
     import torch
 
-    from vprscale.nets.preprocess import train_transform, val_transform
-    from vprscale.train import load_store, merge_conf, resume_conflicts, train
+    from vprscale.deep.nets.preprocess import train_transform, val_transform
+    from vprscale.deep.train import load_store, merge_conf, resume_conflicts, train
 
     torch.set_num_threads(max(1, threads))
     store_dir = Path(store).parent

@@ -301,7 +301,7 @@ def read_blobproto(path: str | os.PathLike) -> np.ndarray:
     """A single serialised ``BlobProto``, e.g. a mean file (``imagenet_mean.binaryproto``).
 
     Mean files are (1, 3, 256, 256) B, G, R; ``read_blobproto(p)[0]`` is a mean image for
-    :mod:`vprscale.nets.preprocess` and ``.mean(axis=(1, 2))`` its per-channel mean.
+    :mod:`vprscale.deep.nets.preprocess` and ``.mean(axis=(1, 2))`` its per-channel mean.
     """
     data, name = _read_bytes(path)
     reader = _Reader(data, name)

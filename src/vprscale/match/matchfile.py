@@ -1,7 +1,7 @@
 """The match file: what every method writes and the evaluation reads.
 
 One ``.npz`` per (dataset, reference, query, method) holding, with the convention of
-:mod:`vprscale.matching` (rows = queries, columns = references, higher = more similar):
+:mod:`vprscale.match.similarity` (rows = queries, columns = references, higher = more similar):
 
 - ``similarity`` ``(Q, R)`` float32: the full matrix (``full`` mode), or
 - ``indices`` / ``scores`` ``(Q, K)``: each query's K best references, best first (``topk`` mode);
@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from vprscale.io import save_npz
-from vprscale.matching import TopK, similarity_matrix, to_float32, topk_faiss
+from vprscale.match.similarity import TopK, similarity_matrix, to_float32, topk_faiss
 
 
 @dataclass

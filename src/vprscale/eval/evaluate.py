@@ -1,7 +1,7 @@
 """Evaluation stage: a match file + the pair's ground truth -> metrics (a JSON record).
 
-Records are collected into the tables by :mod:`vprscale.tables`. Both AUC definitions are
-reported (see :mod:`vprscale.metrics`):
+Records are collected into the tables by :mod:`vprscale.eval.tables`. Both AUC definitions are
+reported (see :mod:`vprscale.eval.metrics`):
 
 - ``auc``: recall over all queries that have a true match (SeqSLAM; VPR_Tutorial's
   ``createPR(..., matching='single')`` at every distinct score);
@@ -19,11 +19,11 @@ from pathlib import Path
 
 import numpy as np
 
-from vprscale import metrics
 from vprscale.datasets.groundtruth import load_ground_truth
+from vprscale.eval import metrics
 from vprscale.io import save_json
 from vprscale.log import logger
-from vprscale.matches import Matches, load_matches
+from vprscale.match.matchfile import Matches, load_matches
 
 
 def check_matches_fit(matches: Matches, shape: tuple[int, int], match_file, gt_file) -> None:
@@ -69,7 +69,7 @@ def evaluate_stage(
     """Evaluate one match file against the pair's ground truth (``.npz``); write a JSON record.
 
     Recall@K is reported for every K of ``evaluation.recall_ks``, and always for K = 1. The
-    record holds the fields of :func:`vprscale.metrics.evaluate` but the curve arrays (the
+    record holds the fields of :func:`vprscale.eval.metrics.evaluate` but the curve arrays (the
     bootstrap intervals as ``<metric>_ci_low``/``_ci_high``, null when ``evaluation.bootstrap``
     is 0), the labels, the ground truth's description and the PR curve.
     """

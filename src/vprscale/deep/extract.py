@@ -10,12 +10,12 @@ Feature cache (what the encoders read; never recomputed by later stages)::
                      n_images, images (JSON list of the frames, relative to the dataset root),
                      index_fingerprint (of the traverse's index), dtype
 
-One forward pass per batch gives every layer (:func:`vprscale.nets.extract_features`). Images
+One forward pass per batch gives every layer (:func:`vprscale.deep.nets.extract_features`). Images
 are preprocessed as Caffe does (BGR, 0-255, mean subtracted, resized to 256x256, centre crop of
 the network's input size).
 
 ``cnn`` matches compare a layer's flattened activations (encoder ``none``) with
-``cnn.metric`` (cosine by default) through :func:`vprscale.matches.match_descriptors`.
+``cnn.metric`` (cosine by default) through :func:`vprscale.match.matchfile.match_descriptors`.
 """
 
 from __future__ import annotations
@@ -30,7 +30,7 @@ import numpy as np
 from vprscale.datasets.index import load_index
 from vprscale.io import atomic_path, read_image
 from vprscale.log import logger
-from vprscale.matches import Matches, match_descriptors, save_matches
+from vprscale.match.matchfile import Matches, match_descriptors, save_matches
 
 
 def extract_stage(
@@ -45,9 +45,9 @@ def extract_stage(
     import h5py
     import torch
 
-    from vprscale.models import cnn_layers, load_model, weights_label
-    from vprscale.nets import extract_features
-    from vprscale.nets.preprocess import preprocess_batch, resize_for
+    from vprscale.deep.models import cnn_layers, load_model, weights_label
+    from vprscale.deep.nets import extract_features
+    from vprscale.deep.nets.preprocess import preprocess_batch, resize_for
 
     cnn = config["cnn"]
     torch.set_num_threads(max(1, threads))
@@ -150,7 +150,7 @@ def cnn_match_stage(
     """``cnn`` matches of one row: a layer's flattened activations (encoder ``none``, read from
     the feature files) or an encoder's descriptors of a layer label (read from its descriptor
     files, the same one-dataset-per-label layout). ``metric`` defaults to ``cnn.metric``."""
-    from vprscale.models import weights_label
+    from vprscale.deep.models import weights_label
 
     metric = metric or config["cnn"]["metric"]
     query = read_layer(query_features, layer)

@@ -1,6 +1,7 @@
 """SeqSLAM exactly as OpenSeqSLAM's MATLAB code computes it (Suenderhauf, 2013), vectorised.
 
-:mod:`vprscale.seqslam` is the "improved" variant, with deliberate departures (its docstring,
+:mod:`vprscale.baselines.seqslam` is the "improved" variant, with deliberate departures (its
+docstring,
 (a)-(g)). This module reproduces ``openSeqSLAM.m`` with its ``defaultParameters.m``: the same
 preprocessed uint8 images, the same difference matrix, the same contrast enhancement and the same
 sequence search, down to the numeric types, the window borders, NaN/inf and ties.
@@ -75,8 +76,8 @@ from typing import Any
 
 import numpy as np
 
+from vprscale.baselines.seqslam import merge_conf, read_frames, row_blocks, run_blocks
 from vprscale.log import logger
-from vprscale.seqslam import merge_conf, read_frames, row_blocks, run_blocks
 
 # MATLAB's rgb2gray coefficients (the first row of inv([1 0.956 0.621; 1 -0.272 -0.647; 1 -1.106
 # 1.703]), as rgb2gray.m hard-codes them)
@@ -493,7 +494,7 @@ def openseqslam(
 
     Args:
         D: ``(Q, R)`` difference matrix from :func:`difference_matrix_exact` (lower = better).
-        conf: SeqSLAM config (:data:`vprscale.seqslam.DEFAULT_CONF`; ``v_step`` and
+        conf: SeqSLAM config (:data:`vprscale.baselines.seqslam.DEFAULT_CONF`; ``v_step`` and
             ``chunk_size`` are not used here).
         num_threads: threads for the contrast enhancement and the search.
 

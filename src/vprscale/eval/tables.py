@@ -18,7 +18,7 @@ interval bounds of ``auc``, ``auc_vprbench`` and ``recall_at_1`` (``auc_ci_low``
 ``recall_at_1_ci_high``), ``n_queries``, ``n_queries_with_match`` and ``ground_truth``. In the
 merged table the K's are the union of the merged tables' K's, blank where a table lacks one; the
 interval bounds are blank where the bootstrap was off (``evaluation.bootstrap: 0``) and in tables
-written before they existed. Both AUC definitions are reported (see :mod:`vprscale.metrics`):
+written before they existed. Both AUC definitions are reported (see :mod:`vprscale.eval.metrics`):
 
 - ``auc``: recall over all queries that have a true match (SeqSLAM; VPR_Tutorial's
   ``createPR(..., matching='single')`` at every distinct score);
@@ -402,7 +402,7 @@ def encoder_table_stage(
     order: list[str] | None = None,
 ) -> list[dict]:
     """The encoder comparison of one dataset table: CSV, Markdown, and a bar figure."""
-    from vprscale.report import encoder_figure
+    from vprscale.eval.figures import encoder_figure
 
     _, rows = read_table(table)
     encoders, out = encoder_comparison(rows, order=order)

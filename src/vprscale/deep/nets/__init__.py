@@ -1,16 +1,17 @@
 """The networks: AMOSNet, HybridNet, CaffeNet and PlaceNet, Caffe weights, Caffe preprocessing.
 
-- :mod:`vprscale.nets.alexnet`: the architectures (one layer list per family, Caffe layer names),
+- :mod:`vprscale.deep.nets.alexnet`: the architectures (one layer list per family, Caffe layer
+names),
   the registry :data:`NETWORKS`, :func:`build_network`, :func:`network_layers`,
   :func:`extract_features` (every requested layer from one forward pass) and
   :func:`check_checkpoint_fits`;
-- :mod:`vprscale.nets.caffemodel`: ``.caffemodel`` files read without Caffe or protobuf
+- :mod:`vprscale.deep.nets.caffemodel`: ``.caffemodel`` files read without Caffe or protobuf
   (:func:`read_caffemodel`, :func:`load_caffe_weights`);
-- :mod:`vprscale.nets.preprocess`: uint8 RGB images to Caffe inputs (BGR, 0-255, mean
+- :mod:`vprscale.deep.nets.preprocess`: uint8 RGB images to Caffe inputs (BGR, 0-255, mean
   subtracted, 256x256, crop).
 """
 
-from vprscale.nets.alexnet import (
+from vprscale.deep.nets.alexnet import (
     IMAGENET_MEAN_BGR,
     NETWORKS,
     PAPER_LAYER_NAME,
@@ -25,13 +26,13 @@ from vprscale.nets.alexnet import (
     network_mean,
     paper_layer_name,
 )
-from vprscale.nets.caffemodel import (
+from vprscale.deep.nets.caffemodel import (
     CaffeModelError,
     load_caffe_weights,
     read_blobproto,
     read_caffemodel,
 )
-from vprscale.nets.preprocess import (
+from vprscale.deep.nets.preprocess import (
     CAFFE_MEAN_BGR,
     CaffeTransform,
     preprocess,

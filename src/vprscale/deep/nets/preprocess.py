@@ -11,9 +11,11 @@ what we do, per image (uint8 RGB (H, W, 3), as :func:`vprscale.io.read_image` re
    (offset ``(256 - 227) // 2`` = 14, as Caffe's TEST phase), a uniformly random position for
    training;
 3. channels to B, G, R, values as float 0-255, the mean subtracted: per channel (the ImageNet mean
-   :data:`CAFFE_MEAN_BGR` by default, or each network's, :func:`vprscale.nets.network_mean`), or a
+   :data:`CAFFE_MEAN_BGR` by default, or each network's, :func:`vprscale.deep.nets.network_mean`),
+   or a
    (3, 256, 256) B, G, R mean image (a ``.binaryproto`` mean file read with
-   :func:`vprscale.nets.caffemodel.read_blobproto`, or the authors' ``amosnet_mean.npy``), cropped
+   :func:`vprscale.deep.nets.caffemodel.read_blobproto`, or the authors' ``amosnet_mean.npy``),
+   cropped
    at the same place as the image, as Caffe's ``mean_file`` is;
 4. for training, a random horizontal mirror (after the mean, as Caffe mirrors);
 5. a (3, input_size, input_size) float32 tensor (a batch: (N, 3, s, s)).
@@ -37,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vprscale.nets.alexnet import IMAGENET_MEAN_BGR, PLACES205_MEAN_BGR, network_mean
+from vprscale.deep.nets.alexnet import IMAGENET_MEAN_BGR, PLACES205_MEAN_BGR, network_mean
 
 __all__ = [
     "CAFFE_MEAN_BGR",

@@ -81,13 +81,14 @@ Confidence intervals
     multiplicities). The references and the matching are not resampled.
 
 Inputs may be a full similarity matrix or a precomputed top-K retrieval (``TopK`` from
-:mod:`vprscale.matching` or an ``(indices, scores)`` pair, e.g. from faiss); in the latter case
+:mod:`vprscale.match.similarity` or an ``(indices, scores)`` pair, e.g. from faiss); in the latter
+case
 soft-not-hard references (and faiss' ``-1`` padding) are filtered out of each ranked list, and a
 query whose K candidates are all ignored has no candidate. A top-K list is only as good as its
 length: a soft-not-hard reference takes a place in it, so Recall@K needs ``K`` comfortably above
 ``max(ks)`` when there is a soft ground truth (:func:`recall_at_k` raises where the list is too
 short to decide). Match files store float32 similarities and top-K scores
-(:mod:`vprscale.matches`).
+(:mod:`vprscale.match.matchfile`).
 """
 
 from __future__ import annotations
@@ -99,7 +100,7 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 
-from vprscale.matching import topk_from_similarity
+from vprscale.match.similarity import topk_from_similarity
 
 __all__ = [
     "BestMatches",
@@ -499,7 +500,7 @@ def recall_at_k(
     Args:
         ranked_indices: ``(Q, K)`` integer reference indices, best first, ``-1`` for padding
             (e.g. ``BestMatches.ranked`` or ``TopK.indices``). The order is taken as given;
-            :func:`best_matches` and :mod:`vprscale.matching` rank equal similarities lowest
+            :func:`best_matches` and :mod:`vprscale.match.similarity` rank equal similarities lowest
             reference index first. Padding marks the end of a query's candidates (no reference
             beyond the list is one), so with ``soft`` pass a top-K list itself, not the
             ``BestMatches.ranked`` made from it, whose padding includes the dropped references.

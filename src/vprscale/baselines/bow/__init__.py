@@ -11,7 +11,7 @@ Each step is a stage with file inputs and outputs (hloc style), configured by a 
    vector per frame (``.npz``). The idf is fitted on the *reference* traverse (its encode computes
    it; a query's encode reads it from the reference's file via ``idf_from``).
 4. :func:`bow_match` / :func:`bow_match_stage`: cosine similarity of the tf-idf vectors
-   (method ``bow``) -> a match file of :mod:`vprscale.matches`.
+   (method ``bow``) -> a match file of :mod:`vprscale.match.matchfile`.
 5. :func:`verify_stage`: re-rank each query's top candidates by the RANSAC inlier count of
    ratio-test SIFT matches (method ``bow_verified``) -> a match file.
 
@@ -54,7 +54,7 @@ Scores
 ------
 
 ``bow``: cosine of non-negative tf-idf vectors, in [0, 1]. A zero vector (a frame without
-keypoints) scores exactly 0 against everything (:func:`vprscale.matching.similarity_matrix`
+keypoints) scores exactly 0 against everything (:func:`vprscale.match.similarity.similarity_matrix`
 floors the norms at 1e-12, so ``0 / 1e-12 = 0``, never NaN): the lowest possible score; its best
 match is then reference 0 (ties go to the lowest index), with score 0.
 
@@ -86,8 +86,8 @@ import numpy as np
 from vprscale.defaults import as_float, as_int, merge_defaults
 from vprscale.io import atomic_path, read_image, save_npz
 from vprscale.log import logger
-from vprscale.matches import Matches, load_matches, match_descriptors, save_matches
-from vprscale.matching import TopK, topk_from_similarity
+from vprscale.match.matchfile import Matches, load_matches, match_descriptors, save_matches
+from vprscale.match.similarity import TopK, topk_from_similarity
 
 FORMAT = "vprscale-sift-1"
 DESCRIPTOR_DIM = 128

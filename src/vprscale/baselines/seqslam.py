@@ -45,7 +45,8 @@ Departures from OpenSeqSLAM, all deliberate:
     NaN into its uint8 image gives 0: 127 below the normalised level, an extreme outlier in every
     difference with that patch. This is the largest single cause of the difference between the
     two variants (R@1 within +-2 frames on the Nordland summer/winter pair: 0.50 with
-    OpenSeqSLAM's behaviour, 0.72 with z = 0); :mod:`vprscale.openseqslam` reproduces OpenSeqSLAM.
+    OpenSeqSLAM's behaviour, 0.72 with z = 0); :mod:`vprscale.baselines.openseqslam` reproduces
+    OpenSeqSLAM.
 (f) Downsampling uses ``cv2.resize(..., interpolation=cv2.INTER_AREA)`` (antialiased) on float32
     grey values, so any image size works. OpenSeqSLAM's defaults do not resize at all
     (``DO_RESIZE = 0``: its images must already have the target size); its optional resize is
@@ -312,7 +313,7 @@ def difference_matrix(
     Returns:
         ``(Q, R)`` float32 ``D[q, r] = sum |query[q] - reference[r]| / n_pixels``.
     """
-    from vprscale.matching import similarity_matrix
+    from vprscale.match.similarity import similarity_matrix
 
     query = np.asarray(query)
     reference = np.asarray(reference)

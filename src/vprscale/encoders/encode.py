@@ -69,7 +69,7 @@ class EncoderSpec:
 
 def conv_layers(config: dict, model: str) -> list[str]:
     """The extracted conv layers of a model (``cnn.layers`` of its network), in network order."""
-    from vprscale.models import cnn_layers
+    from vprscale.deep.models import cnn_layers
 
     return [layer for layer in cnn_layers(config, model) if layer.startswith("conv")]
 
@@ -79,7 +79,7 @@ def encoder_specs(config: dict) -> dict[str, EncoderSpec]:
 
     Raises ``ValueError`` naming the config key for an unknown encoder, conf key, model or metric.
     """
-    from vprscale.models import cnn_models
+    from vprscale.deep.models import cnn_models
 
     section = config.get("encoders") or {}
     if section and "cnn" not in config.get("methods", []):
@@ -290,7 +290,7 @@ def encode_stage(
 def cnn_rows(config: dict, model: str, specs: dict[str, EncoderSpec]) -> list[tuple[str, str]]:
     """Every (layer label, encoder) of a model's cnn rows: its layers with ``none``, then each
     encoder's labels."""
-    from vprscale.models import cnn_layers
+    from vprscale.deep.models import cnn_layers
 
     rows = [(layer, "none") for layer in cnn_layers(config, model)]
     for name, spec in specs.items():

@@ -8,7 +8,7 @@ with softmax loss and SGD: lr 0.01 divided by 10 every 60k iterations, momentum 
 
 over a *curated store* (``manifest.csv`` + ``store.json``, images already resized at curation)
 and any ``nn.Module`` that maps a ``(N, 3, H, W)`` float batch to ``(N, n_classes)`` logits. The
-model and the transforms are arguments, so this module does not depend on ``vprscale.nets``.
+model and the transforms are arguments, so this module does not depend on ``vprscale.deep.nets``.
 
 Layout of ``out_dir`` (only rank 0 writes, every file atomically)::
 
@@ -171,8 +171,8 @@ HISTORY_COLUMNS = (
 )
 
 AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
-CHECKPOINT_FORMAT = "vprscale.train.checkpoint/1"
-MODEL_FORMAT = "vprscale.train.model/1"
+CHECKPOINT_FORMAT = "vprscale.deep.train.checkpoint/1"
+MODEL_FORMAT = "vprscale.deep.train.model/1"
 
 Transform = Callable[[np.ndarray, np.random.Generator], torch.Tensor]
 
@@ -1019,7 +1019,7 @@ def _train(
     if resume and paths["checkpoint.pt"].is_file():
         ckpt = torch.load(paths["checkpoint.pt"], map_location="cpu", weights_only=True)
         if ckpt.get("format") != CHECKPOINT_FORMAT:
-            raise ValueError(f"{paths['checkpoint.pt']}: not a vprscale.train checkpoint")
+            raise ValueError(f"{paths['checkpoint.pt']}: not a vprscale.deep.train checkpoint")
         bad = resume_conflicts(ckpt["conf"], conf) + _store_conflicts(ckpt["store"], store_summary)
         if bad:
             changes = ", ".join(

@@ -4,7 +4,7 @@ Each network is a plain :class:`torch.nn.Module` built from a small layer list (
 :data:`CAFFENET`) that follows the Caffe prototxt layer by layer. Every Caffe layer is one named
 submodule with the Caffe layer's name (``conv1``, ``relu1``, ``pool1``, ``norm1``, …, ``fc8``), so
 a state dict reads ``conv1.weight`` … ``fc8.bias`` and loading Caffe weights
-(:func:`vprscale.nets.caffemodel.load_caffe_weights`) is a name-and-shape check.
+(:func:`vprscale.deep.nets.caffemodel.load_caffe_weights`) is a name-and-shape check.
 
 Sources read (layer by layer):
 
@@ -49,7 +49,7 @@ Points where the prototxt differs from, or adds to, the summary we were given:
 4. The deploy net ends in a Softmax ("prob"); we return fc8's logits (a classifier's loss takes
    logits), and :func:`extract_features` reports fc8 pre-softmax.
 5. The deploy input is 10x3x227x227 (BGR, mean image subtracted; see
-   :mod:`vprscale.nets.preprocess`).
+   :mod:`vprscale.deep.nets.preprocess`).
 6. Pooling: the prototxt gives kernel 3 stride 2 and no rounding; Caffe always rounds pooled
    sizes *up*, so we use ``ceil_mode=True``. At 227 the sizes are 227 → 55 → 27 → 13 → 6 with
    either rounding; at other input sizes only ceil matches Caffe.
@@ -83,7 +83,7 @@ Decisions:
   :data:`IMAGENET_MEAN_BGR` for CaffeNet and for AMOSNet/HybridNet (HybridNet starts from
   CaffeNet's weights; the authors' own files subtract a mean image of their training set,
   ``amosnet_mean.npy``/``hybridnet_mean.npy`` (3x256x256), which
-  :mod:`vprscale.nets.preprocess` accepts as ``mean=``), the Places205 mean
+  :mod:`vprscale.deep.nets.preprocess` accepts as ``mean=``), the Places205 mean
   :data:`PLACES205_MEAN_BGR` for PlaceNet.
 
 Feature layers (:func:`network_layers`), in order: AMOSNet/HybridNet ``conv3, conv4, conv5,

@@ -1,7 +1,8 @@
 """Sequence matching over any method's similarity matrix (beyond the paper and VPR-Bench).
 
 SeqSLAM's gain comes from its sequence search, not from its pixels. This post-stage runs the
-core's search (:func:`vprscale.seqslam.seqslam`: local contrast enhancement along the reference
+core's search (:func:`vprscale.baselines.seqslam.seqslam`: local contrast enhancement along the
+reference
 axis, then the best straight trajectory over ``sequence_length + 1`` query frames at velocities
 ``v_min .. v_max``, with the improved variant's conventions: centred trajectories, traverse ends
 handled, confidence ``1 - min / min2``) on the full similarity matrix ``S`` of another method's
@@ -23,9 +24,9 @@ from pathlib import Path
 
 import numpy as np
 
-from vprscale import seqslam as sq
+from vprscale.baselines import seqslam as sq
 from vprscale.log import logger
-from vprscale.matches import Matches, load_matches, save_matches
+from vprscale.match.matchfile import Matches, load_matches, save_matches
 
 SEARCH_KEYS = ("enhance_window", "sequence_length", "v_min", "v_max", "v_step", "match_window")
 SUFFIX = "+seq"
@@ -84,8 +85,8 @@ def sequence_runs(config: dict, specs: dict) -> list[dict]:
     Raises ``ValueError`` naming the run and what exists when a run names no cnn row, or when
     ``matching.mode`` is ``topk`` (no full similarity matrix to search).
     """
-    from vprscale.encode import cnn_rows
-    from vprscale.models import cnn_models
+    from vprscale.deep.models import cnn_models
+    from vprscale.encoders.encode import cnn_rows
 
     runs = list((config.get("sequence") or {}).get("runs") or [])
     if not runs:

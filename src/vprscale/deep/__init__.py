@@ -1,0 +1,1 @@
+"""The deep branch: curation, networks, model files, training and per-layer feature extraction."""

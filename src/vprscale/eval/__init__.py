@@ -1,0 +1,1 @@
+"""Evaluation: metrics, bootstrap intervals, the evaluate stages, tables and figures."""

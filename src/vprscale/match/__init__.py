@@ -1,0 +1,1 @@
+"""Matching: similarity matrices and top-K retrieval, the match file, sequence matching."""
