@@ -5,14 +5,13 @@ Usage::
     python bench/bench_bow.py [--data ../shared/data/gardens_point] [--reference day_left]
         [--query night_right] [--limit N] [--threads T] [--vocabulary-size K] [--top-k K]
 
-Runs every stage of :mod:`vprscale.baselines.bow` with the default config (overridable vocabulary
-size and
-verification depth) on the reference traverse (default day_left) and the query traverse
+Runs every step of :mod:`vprscale.baselines.bow` with the default config (overridable vocabulary
+size and verification depth) on the reference traverse (default day_left) and the query traverse
 (default night_right), 200 frames each, in a temporary folder: SIFT extraction (images/s),
 vocabulary (k-means on the reference only), encoding (images/s), bow matching, and geometric
 verification (pairs/s). Prints R@1 within +-2 frames (frame i shows the place of frame i) and
-the ``auc`` (and ``auc_vprbench``) of :func:`vprscale.eval.metrics.evaluate` for ``bow`` and
-``bow_verified``, and the peak resident memory.
+the ``auc`` (and ``auc_vprbench``) of :func:`vprscale.eval.evaluate.evaluate_matches` for
+``bow`` and ``bow_verified``, and the peak resident memory.
 """
 
 from __future__ import annotations
@@ -55,7 +54,8 @@ def main(argv: list[str] | None = None) -> int:
     import faiss
 
     from vprscale.baselines import bow
-    from vprscale.eval.metrics import evaluate
+    from vprscale.baselines.bow import sift, tfidf, verify, vocabulary
+    from vprscale.eval.evaluate import evaluate_matches
 
     threads = args.threads or os.cpu_count() or 1
     faiss.omp_set_num_threads(threads)
@@ -64,8 +64,12 @@ def main(argv: list[str] | None = None) -> int:
         overrides["vocabulary_size"] = args.vocabulary_size
     if args.top_k:
         overrides["verify_top_k"] = args.top_k
+    overrides["seed"] = args.seed
     conf = bow.merge_bow_conf(overrides)
     matching = {"mode": "full", "k": 100, "chunk_size": 1024}
+
+    def step_conf(module) -> dict:  # what the plan gives a step's stage
+        return {k: conf[k] for k in module.CONF_KEYS}
 
     ref_paths = _paths(args.data, args.reference, args.limit)
     qry_paths = _paths(args.data, args.query, args.limit)
@@ -85,66 +89,67 @@ def main(argv: list[str] | None = None) -> int:
 
         counts_r = timed(
             f"SIFT extraction, reference ({n_r} images)",
-            bow.extract_sift_stage,
-            conf,
+            sift.write_sift,
             ref_paths,
             tmp / "ref.h5",
+            step_conf(sift),
             threads=threads,
             rate=(n_r, "images"),
         )
         counts_q = timed(
             f"SIFT extraction, query ({n_q} images)",
-            bow.extract_sift_stage,
-            conf,
+            sift.write_sift,
             qry_paths,
             tmp / "qry.h5",
+            step_conf(sift),
             threads=threads,
             rate=(n_q, "images"),
         )
         timed(
             f"vocabulary (k-means, K={conf['vocabulary_size']}, reference only)",
-            bow.vocabulary_stage,
-            conf,
-            [tmp / "ref.h5"],
-            tmp / "voc.npz",
-            seed=args.seed,
+            vocabulary.bow_vocabulary,
+            step_conf(vocabulary),
+            {"sift": str(tmp / "ref.h5")},
+            str(tmp / "voc.npz"),
         )
         timed(
             "encoding, reference (idf fitted here)",
-            bow.bow_encode_stage,
-            conf,
-            tmp / "ref.h5",
-            tmp / "voc.npz",
-            tmp / "ref.npz",
+            tfidf.bow_encode,
+            step_conf(tfidf),
+            {"sift": str(tmp / "ref.h5"), "vocabulary": str(tmp / "voc.npz")},
+            str(tmp / "ref.npz"),
             rate=(n_r, "images"),
         )
         timed(
             "encoding, query (reference idf)",
-            bow.bow_encode_stage,
-            conf,
-            tmp / "qry.h5",
-            tmp / "voc.npz",
-            tmp / "qry.npz",
-            idf_from=tmp / "ref.npz",
+            tfidf.bow_encode,
+            step_conf(tfidf),
+            {
+                "sift": str(tmp / "qry.h5"),
+                "vocabulary": str(tmp / "voc.npz"),
+                "idf": str(tmp / "ref.npz"),
+            },
+            str(tmp / "qry.npz"),
             rate=(n_q, "images"),
         )
         matches = timed(
             "bow matching (cosine, full matrix)",
-            bow.bow_match_stage,
-            matching,
-            tmp / "qry.npz",
-            tmp / "ref.npz",
-            tmp / "bow.npz",
+            tfidf.match_bow,
+            {"matching": matching},
+            {"query": str(tmp / "qry.npz"), "reference": str(tmp / "ref.npz")},
+            str(tmp / "bow.npz"),
         )
         n_pairs = n_q * min(conf["verify_top_k"], n_r)
         verified = timed(
             f"verification ({n_pairs} pairs, {conf['geometry']}, top {conf['verify_top_k']})",
-            bow.verify_stage,
-            conf,
-            tmp / "bow.npz",
-            tmp / "qry.h5",
-            tmp / "ref.h5",
-            tmp / "verified.npz",
+            verify.verify_bow,
+            step_conf(verify),
+            {
+                "matches": str(tmp / "bow.npz"),
+                "query": str(tmp / "qry.h5"),
+                "reference": str(tmp / "ref.h5"),
+            },
+            str(tmp / "verified.npz"),
             threads=threads,
             rate=(n_pairs, "pairs"),
         )
@@ -165,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     for label, dt, extra in rows:
         print(f"  {label:<{width}} {dt:8.2f} s  {extra}")
     for name, m in (("bow", matches), ("bow_verified", verified)):
-        ev = evaluate(m.similarity, gt)
+        ev = evaluate_matches(m.similarity, gt)
         r1 = float(np.mean(np.abs(m.similarity.argmax(axis=1) - q_idx) <= 2))
         print(
             f"  {name:<13} R@1 (+-2 frames) {r1:.3f}  R@5 {ev['recall_at_5']:.3f}  "

@@ -1,15 +1,15 @@
 """Encoder speed and memory, and the sequence post-stage on a Nordland-sized matrix.
 
-Encoders run through :func:`vprscale.encoders.encode.encode_stage` (as the workflow's encode_<name>
+Encoders run through :func:`vprscale.encoders.encode.encode` (as the workflow's encode_<name>
 rules
 run them: streaming ``--chunk`` images at a time from an HDF5 feature file) on conv5/conv6 maps
 of ``--images`` images (256 x 13 x 13 each, post-ReLU-like random activations). Reported per
 encoder: images per second (best of ``--rounds``), and the peak of Python/numpy allocations
 (``tracemalloc``) during the stage, against the size of the maps it reads, so that bounded
 streaming shows: the peak stays at a few chunks, not the whole traverse. The crosslayer PCA fit
-(:func:`vprscale.encoders.encode.fit_stage`) is timed on its own.
+(:func:`vprscale.encoders.encode.fit_encoder`) is timed on its own.
 
-The sequence post-stage (:func:`vprscale.match.sequence.sequence_stage`) runs on a ``--seq`` x
+The sequence post-stage (:func:`vprscale.match.sequence.match_sequence`) runs on a ``--seq`` x
 ``--seq`` similarity matrix (3576 = the Nordland pair), including reading and writing the match
 files.
 
@@ -29,9 +29,9 @@ import h5py
 import numpy as np
 
 from vprscale.encoders import get_encoder
-from vprscale.encoders.encode import encode_stage, fit_stage
+from vprscale.encoders.encode import encode, fit_encoder
 from vprscale.match.matchfile import Matches, save_matches
-from vprscale.match.sequence import sequence_stage
+from vprscale.match.sequence import match_sequence, sequence_conf
 
 
 def feature_file(path: Path, n: int, seed: int = 0) -> None:
@@ -84,16 +84,16 @@ def main() -> None:
         ]
         for name, label, extra in runs:
             conf = {**get_encoder(name).default_conf, **extra}
+            stage = {"encoder": name, "type": name, "conf": conf, "labels": [label]}
+            stage.update(plugin=None, chunk_size=args.chunk)
             state = None
             if get_encoder(name).fitted(conf):
                 state = tmp / f"{name}.npz"
-                fit = partial(fit_stage, name, conf, [label], feats, state, chunk_size=args.chunk)
+                fit = partial(fit_encoder, stage, {"features": feats}, state)
                 t, peak = timed(fit, 1)
                 print(f"{name + ' fit':<17}{label:<12}{'':>4}{args.images / t:>11.0f}{peak:>10.0f}")
             out = tmp / f"{name}_{label}.h5"
-            run = partial(
-                encode_stage, name, conf, [label], feats, out, state, chunk_size=args.chunk
-            )
+            run = partial(encode, stage, {"features": feats, "state": state}, out)
             t, peak = timed(run, args.rounds)
             with h5py.File(out) as h5:
                 dims = h5[label].shape[1]
@@ -105,7 +105,10 @@ def main() -> None:
         src, dst = tmp / "cnn.npz", tmp / "seq.npz"
         save_matches(src, Matches(similarity=S, meta={"method": "cnn"}))
         config = {"seqslam": {}, "matching": {"chunk_size": 1024}}
-        t, peak = timed(lambda: sequence_stage(config, src, dst, threads=2), args.rounds)
+        t, peak = timed(
+            lambda: match_sequence(sequence_conf(config), {"matches": src}, dst, threads=2),
+            args.rounds,
+        )
         print(
             f"\nsequence post-stage on {n}x{n}: {t:.2f} s (read, search, write), "
             f"peak {peak:.0f} MiB"

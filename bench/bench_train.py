@@ -65,8 +65,6 @@ ARGS = parse_args()
 for _var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS"):
     os.environ.setdefault(_var, str(ARGS.threads))
 
-import csv  # noqa: E402
-import json  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
@@ -74,6 +72,7 @@ import torch  # noqa: E402
 from torch import nn  # noqa: E402
 
 from vprscale.deep import train as T  # noqa: E402
+from vprscale.deep.store import StoreItem, read_store, write_store  # noqa: E402
 from vprscale.io import write_image  # noqa: E402
 
 STORE_SIZE, INPUT_SIZE, N_CLASSES, PER_CLASS = 256, 227, 16, 20
@@ -130,25 +129,22 @@ class simple_transform:  # noqa: N801 (used like a function)
         return torch.from_numpy(np.ascontiguousarray(crop)).permute(2, 0, 1).float() / 127.5 - 1
 
 
-def write_store(root: Path) -> Path:
+def make_store(root: Path) -> Path:
     """A synthetic curated store: N_CLASSES cameras x PER_CLASS noisy 256x256 JPEGs."""
     rng = np.random.default_rng(0)
-    rows = []
+    items = []
     for c in range(N_CLASSES):
         base = rng.integers(0, 256, (8, 8, 3)).repeat(32, 0).repeat(32, 1)
         for i in range(PER_CLASS):
             img = np.clip(base + rng.integers(-30, 30, base.shape), 0, 255).astype(np.uint8)
             rel = f"images/cam{c:02d}/{i:04d}.jpg"
             write_image(root / rel, img)
-            rows.append([rel, f"cam{c:02d}", c, "val" if i < 2 else "train", "synthetic", ""])
-    with open(root / "manifest.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(T.MANIFEST_COLUMNS)
-        w.writerows(rows)
+            split = "val" if i < 2 else "train"
+            items.append(StoreItem(rel, f"cam{c:02d}", c, split, "synthetic", ""))
     n_val = 2 * N_CLASSES
     meta = {"kind": "curated", "size": STORE_SIZE, "n_classes": N_CLASSES}
-    meta |= {"n_train": len(rows) - n_val, "n_val": n_val}
-    (root / "store.json").write_text(json.dumps(meta))
+    meta |= {"n_train": len(items) - n_val, "n_val": n_val}
+    write_store(root, items, meta)
     return root
 
 
@@ -253,8 +249,8 @@ def main():
     )
     tensors = (batches[: ARGS.warmup], batches[ARGS.warmup :])
     with tempfile.TemporaryDirectory() as tmp:
-        store_dir = Path(ARGS.store) if ARGS.store else write_store(Path(tmp))
-        store = T.load_store(store_dir)
+        store_dir = Path(ARGS.store) if ARGS.store else make_store(Path(tmp))
+        store = read_store(store_dir)
         ds = T.StoreDataset(store, "train", train_tf, ARGS.seed)
         pin = device.type == "cuda"
         print(f"store {store_dir}: {len(ds)} train images {store.size}x{store.size}")

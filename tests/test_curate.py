@@ -12,18 +12,16 @@ import numpy as np
 import pytest
 
 import vprscale.deep.curate as cu
+from vprscale.deep.archive import check_structure, parse_timestamp
 from vprscale.deep.curate import (
     COUNTS_COLUMNS,
-    MANIFEST_COLUMNS,
     REASONS,
     assign_splits,
-    check_structure,
-    curate,
+    curate_archive,
     n_validation,
-    parse_timestamp,
-    read_store,
     resolve_curate_conf,
 )
+from vprscale.deep.store import MANIFEST_COLUMNS, read_store
 from vprscale.synthetic import generate_webcam_archive
 
 SYNTHETIC_CONF = {
@@ -40,6 +38,11 @@ SMALL = {"size": 32, "min_images": 3}
 
 # --------------------------------------------------------------------------------------------
 # helpers and fixtures
+
+
+def curate(conf: dict | None, archive: Path, out: Path, num_workers: int = 1) -> dict:
+    """What the rule is given and does: the conf resolved (by the plan), then the curation."""
+    return curate_archive(resolve_curate_conf(conf), archive, out, num_workers=num_workers)
 
 
 def _scene(seed: int, width: int = 64, height: int = 48) -> np.ndarray:
@@ -394,6 +397,17 @@ def test_read_store_round_trip(hand, tmp_path):
     assert {c for _, c in val} == {0, 1}  # every kept camera has a validation image
     with pytest.raises(ValueError, match="split must be one of"):
         store.items("test")
+
+
+def test_the_rule_curates_into_the_folder_of_its_output(hand, tmp_path):
+    archive, _ = hand
+    library = curate(SMALL, archive, tmp_path / "library")
+    conf = {"curate": resolve_curate_conf(SMALL), "root": str(archive), "fingerprint": None}
+    result = cu.curate(conf, {}, str(tmp_path / "rule" / "store.json"), threads=2)
+    assert result == library
+    for name in ("manifest.csv", "classes.csv", "removed.csv", "counts.csv", "store.json"):
+        assert (tmp_path / "rule" / name).read_bytes() == (tmp_path / "library" / name).read_bytes()
+    assert read_store(tmp_path / "rule").cameras == ["alpha", "beta"]
 
 
 def _edit_manifest(out: Path, line: int, key: str, value: str) -> None:

@@ -26,7 +26,7 @@ from vprscale.defaults import as_int
 from vprscale.eval.evaluate import check_matches_fit
 from vprscale.match.matchfile import Matches
 from vprscale.match.similarity import TopK
-from vprscale.synthetic import generate_route_benchmark
+from vprscale.synthetic import render_route_benchmark
 
 
 def gp_config(root: Path, **gt) -> dict:
@@ -66,8 +66,8 @@ def test_generated_dataset_keeps_no_stale_frames(tmp_path):
         "image_size": [32, 24],
         "traverses": {"a": {"condition": "day"}, "b": {"condition": "night"}},
     }
-    generate_route_benchmark(conf, tmp_path)
-    generate_route_benchmark({**conf, "n_frames": 3}, tmp_path)
+    render_route_benchmark(conf, tmp_path)
+    render_route_benchmark({**conf, "n_frames": 3}, tmp_path)
     assert sorted(p.name for p in (tmp_path / "a").glob("*.png")) == [
         "00000.png",
         "00001.png",

@@ -6,7 +6,7 @@ import pytest
 from conftest import write_images
 
 from vprscale.datasets import dataset_pairs, dataset_spec, load_dataset
-from vprscale.datasets.download import DownloadError, download_dataset
+from vprscale.datasets.download import DownloadError, fetch_dataset
 from vprscale.datasets.registry import DATASETS, Download
 
 
@@ -86,7 +86,7 @@ def test_download_file_url_with_checksum(tmp_path):
         downloads=(Download(archive.as_uri(), archive.name, digest),),
     )
     dest = tmp_path / "resources" / "datasets" / "gp"
-    manifest = download_dataset("gp", spec, dest)
+    manifest = fetch_dataset("gp", spec, dest)
     assert (dest / "manifest.json").is_file()
     assert manifest["downloads"][0]["sha256"] == digest
     ds = load_dataset("gp", {"kind": "gardens_point", "root": str(dest)})
@@ -100,14 +100,14 @@ def test_download_checksum_mismatch_and_dead_link_say_what_to_do(tmp_path):
     )
     dest = tmp_path / "dest"
     with pytest.raises(DownloadError, match="checksum mismatch.*datasets.gp.root"):
-        download_dataset("gp", spec, dest)
+        fetch_dataset("gp", spec, dest)
     assert not (dest / "manifest.json").exists()
     dead = dataclasses.replace(
         DATASETS["gardens_point"],
         downloads=(Download((tmp_path / "gone.zip").as_uri(), "gone.zip"),),
     )
     with pytest.raises(DownloadError, match=r"Fetch .*gone.zip by hand.*datasets.gp.root"):
-        download_dataset("gp", dead, tmp_path / "dest2")
+        fetch_dataset("gp", dead, tmp_path / "dest2")
     assert not (tmp_path / "dest2" / ".download" / "gone.zip").exists()
     with pytest.raises(DownloadError, match="no public download.*datasets.nl.root"):
-        download_dataset("nl", DATASETS["nordland"], tmp_path / "dest3")
+        fetch_dataset("nl", DATASETS["nordland"], tmp_path / "dest3")

@@ -103,12 +103,12 @@ def test_feature_cache_layout(deep_run):
 def test_hybridnet_starts_from_the_fractal_caffenet(deep_run):
     import torch
 
-    from vprscale.deep.models import initial_model
+    from vprscale.deep.models import initial_model, model_conf
 
     config = yaml.safe_load((deep_run / "config.yaml").read_text())
     config["fractals"] = config.get("fractals", {})
     init = deep_run / "results/models/frac_caffenet/model.pt"
-    model = initial_model(config, "hybridnet", 3, init_file=init)
+    model = initial_model(model_conf(config, "hybridnet"), 3, init_file=init)
     source = torch.load(init, weights_only=True)["state_dict"]
     assert torch.equal(model.conv3.weight, source["conv3.weight"])
     history = read_table(deep_run / "results/models/hybridnet/history.csv")

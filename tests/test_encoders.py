@@ -13,7 +13,7 @@ from test_workflow import SNAKEFILE, read_table, snakemake, write_config
 
 from vprscale.encoders import get_encoder, normalise
 from vprscale.encoders.crosslayer import interior, local_features
-from vprscale.encoders.encode import encode_stage, encoder_specs, fit_stage, load_state
+from vprscale.encoders.encode import encode, encoder_specs, fit_encoder, load_state
 from vprscale.encoders.pca import fit_pca
 from vprscale.encoders.pooling import cell_bounds, multiscale_pool, pyramid_cells
 from vprscale.eval.tables import encoder_comparison
@@ -163,6 +163,18 @@ def _feature_file(path: Path, n=23, seed=4):
     return path
 
 
+def _stage(name, conf, labels, chunk_size):
+    """The conf the plan gives fit_<name> and encode_<name> (vprscale.plan.Plan.encode)."""
+    return {
+        "encoder": name,
+        "type": name,
+        "conf": conf,
+        "labels": labels,
+        "plugin": None,
+        "chunk_size": chunk_size,
+    }
+
+
 def test_encode_stage_streams_in_chunks_with_the_same_result(tmp_path):
     feats = _feature_file(tmp_path / "f.h5")
     for name, labels in (("multiscale", ["conv5", "conv6"]), ("crosslayer", ["conv5+conv6"])):
@@ -172,14 +184,14 @@ def test_encode_stage_streams_in_chunks_with_the_same_result(tmp_path):
         state = None
         if get_encoder(name).fitted(conf):
             state = tmp_path / f"{name}.npz"
-            fit_stage(name, conf, labels, feats, state, chunk_size=5)
+            fit_encoder(_stage(name, conf, labels, 5), {"features": feats}, state)
             fit_all = tmp_path / f"{name}_all.npz"
-            fit_stage(name, conf, labels, feats, fit_all, chunk_size=100)
+            fit_encoder(_stage(name, conf, labels, 100), {"features": feats}, fit_all)
             for key, value in load_state(state, labels[0]).items():
                 np.testing.assert_allclose(value, load_state(fit_all, labels[0])[key], atol=2e-4)
         small, big = tmp_path / f"{name}_3.h5", tmp_path / f"{name}_100.h5"
-        encode_stage(name, conf, labels, feats, small, state, chunk_size=3)
-        encode_stage(name, conf, labels, feats, big, state, chunk_size=100)
+        encode(_stage(name, conf, labels, 3), {"features": feats, "state": state}, small)
+        encode(_stage(name, conf, labels, 100), {"features": feats, "state": state}, big)
         with h5py.File(small) as a, h5py.File(big) as b:
             assert sorted(a) == sorted(labels)
             for label in labels:

@@ -1,28 +1,33 @@
-"""Bootstrap confidence intervals over queries: metrics.bootstrap_* and the evaluation records."""
+"""Bootstrap confidence intervals over queries: eval.bootstrap and the evaluation records."""
 
 from __future__ import annotations
 
 import csv
 import itertools
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from vprscale.datasets.groundtruth import frame_aligned, save_ground_truth
-from vprscale.eval.evaluate import evaluate_stage
-from vprscale.eval.metrics import (
+from vprscale.eval.bootstrap import (
     BOOTSTRAP_METRICS,
-    auc,
-    auc_vprbench,
-    best_matches,
     bootstrap_ci,
     bootstrap_counts,
     bootstrap_metrics,
     ci_columns,
-    evaluate,
 )
-from vprscale.eval.tables import CI_COLUMNS, dataset_table_stage
+from vprscale.eval.evaluate import (
+    DEFAULT_CONF,
+    evaluate,
+    evaluate_cnn,
+    evaluate_matches,
+    evaluate_sequence,
+    merge_conf,
+)
+from vprscale.eval.metrics import auc, auc_vprbench, best_matches
+from vprscale.eval.tables import CI_COLUMNS, dataset_table
 from vprscale.match.matchfile import Matches, save_matches
 
 T, F = True, False
@@ -171,11 +176,11 @@ def test_interval_is_deterministic_for_a_seed_and_wider_at_a_higher_level():
         bootstrap_ci(scores, correct, has, 200, level=95)
 
 
-def test_evaluate_with_and_without_bootstrap():
+def test_evaluate_matches_with_and_without_bootstrap():
     sim = banded_problem()
     gt = np.abs(np.subtract.outer(np.arange(30), np.arange(30))) <= 1
-    off = evaluate(sim, gt, ks=(1, 5))
-    on = evaluate(sim, gt, ks=(1, 5), bootstrap=200, bootstrap_seed=3, ci=0.9)
+    off = evaluate_matches(sim, gt, ks=(1, 5))
+    on = evaluate_matches(sim, gt, ks=(1, 5), bootstrap=200, bootstrap_seed=3, ci=0.9)
     for name in BOOTSTRAP_METRICS:
         assert on[name] == off[name]  # the point estimates do not change
         low, high = (on[c] for c in ci_columns(name))
@@ -204,8 +209,12 @@ def write_pair(tmp_path, soft: bool = True):
 def run_stage(tmp_path, evaluation: dict, name: str) -> tuple[dict, dict]:
     match_file, gt_file = write_pair(tmp_path)
     out = tmp_path / f"{name}.json"
-    config = {"evaluation": {"recall_ks": [1, 5], **evaluation}}
-    record = evaluate_stage(config, "alpha", "day", "night", name, match_file, gt_file, out)
+    # the stage's conf as the plan resolves it: the evaluation section merged over its defaults
+    conf = {
+        "evaluation": merge_conf({"recall_ks": [1, 5], **evaluation}),
+        "labels": {"dataset": "alpha", "reference": "day", "query": "night", "method": name},
+    }
+    record = evaluate(conf, {"matches": str(match_file), "ground_truth": str(gt_file)}, str(out))
     return record, json.loads(out.read_text())
 
 
@@ -235,7 +244,11 @@ def test_bootstrap_off_gives_null_bounds_and_blank_columns(tmp_path):
     paths = [tmp_path / "sad.json", tmp_path / "seqslam.json"]
     table = tmp_path / "alpha.csv"
     md, page = tmp_path / "alpha.md", tmp_path / "alpha.html"
-    dataset_table_stage(paths, "alpha", [1, 5], table, md, page)
+    dataset_table(
+        {"dataset": "alpha", "recall_ks": [1, 5]},
+        {"records": [str(p) for p in paths]},
+        {"table": str(table), "markdown": str(md), "html": str(page)},
+    )
     with open(table, newline="") as fh:
         rows = {r["method"]: r for r in csv.DictReader(fh)}
     assert all(rows["sad"][c] == "" for c in CI_COLUMNS)
@@ -245,3 +258,53 @@ def test_bootstrap_off_gives_null_bounds_and_blank_columns(tmp_path):
     assert "90% percentile bootstrap interval over queries (100 resamples" in text
     assert "None" not in text and "nan" not in text.lower()
     assert "90% percentile bootstrap" in page.read_text()
+
+
+def test_evaluate_cnn_writes_what_evaluate_writes_for_each_row(tmp_path):
+    match_file, gt_file = write_pair(tmp_path)
+    evaluation = merge_conf({"recall_ks": [1, 5], "bootstrap": 50})
+    ids = {"dataset": "alpha", "reference": "day", "query": "night", "method": "cnn"}
+    labels = [
+        {**ids, "network": "amosnet", "layer": layer, "encoder": "none", "weights": "places"}
+        for layer in ("conv5", "conv6")
+    ]
+    inputs = {"matches": [str(match_file)] * 2, "ground_truth": str(gt_file)}
+    outs = [str(tmp_path / f"{lab['layer']}.json") for lab in labels]
+    records = evaluate_cnn({"evaluation": evaluation, "labels": labels}, inputs, outs)
+    for lab, out, rec in zip(labels, outs, records, strict=True):
+        single = tmp_path / "single.json"
+        conf = {"evaluation": evaluation, "labels": lab}
+        evaluate(conf, {"matches": str(match_file), "ground_truth": str(gt_file)}, str(single))
+        assert Path(out).read_bytes() == single.read_bytes()
+        assert list(rec)[:8] == [*ids, "network", "layer", "encoder", "weights"]
+        assert rec["layer"] == lab["layer"]
+    # a group of one row: the rule's one output comes as a str
+    one = evaluate_cnn(
+        {"evaluation": evaluation, "labels": labels[:1]},
+        {"matches": [str(match_file)], "ground_truth": str(gt_file)},
+        outs[0],
+    )
+    assert one == records[:1]
+    with pytest.raises(ValueError, match="2 match files, 1 outputs and 2 labels"):
+        evaluate_cnn({"evaluation": evaluation, "labels": labels}, inputs, outs[:1])
+
+
+def test_merge_conf_fills_the_defaults_and_refuses_unknown_keys():
+    assert merge_conf({}) == DEFAULT_CONF
+    assert merge_conf({"bootstrap": 0})["bootstrap"] == 0
+    with pytest.raises(ValueError, match="'bootstraps'"):
+        merge_conf({"bootstraps": 10})
+
+
+def test_evaluate_sequence_is_evaluate_with_the_rows_labels(tmp_path):
+    match_file, gt_file = write_pair(tmp_path)
+    labels = {
+        **{"dataset": "alpha", "reference": "day", "query": "night", "method": "cnn+seq"},
+        **{"network": "amosnet", "layer": "conv6", "encoder": "none", "weights": "places"},
+    }
+    conf = {"evaluation": merge_conf({"bootstrap": 20}), "labels": labels}
+    inputs = {"matches": str(match_file), "ground_truth": str(gt_file)}
+    seq = evaluate_sequence(conf, inputs, str(tmp_path / "seq.json"))
+    assert seq == evaluate(conf, inputs, str(tmp_path / "plain.json"))
+    assert (tmp_path / "seq.json").read_bytes() == (tmp_path / "plain.json").read_bytes()
+    assert {k: seq[k] for k in labels} == labels

@@ -12,7 +12,7 @@ import pytest
 import yaml
 from conftest import write_images
 
-from vprscale.datasets.download import DownloadError, download_dataset
+from vprscale.datasets.download import DownloadError, fetch_dataset
 from vprscale.datasets.registry import DATASETS, Download
 from vprscale.log import logger, run_logged
 
@@ -130,10 +130,10 @@ def test_html_page_at_the_download_path_is_moved_aside_and_a_rerun_downloads(tmp
     placed.write_bytes(html)
     placed.with_name(placed.name + ".bad").write_bytes(b"an older bad file")
     with pytest.raises(DownloadError, match="not a zip or tar archive.*HTML page") as err:
-        download_dataset("gp", spec, dest)
+        fetch_dataset("gp", spec, dest)
     _assert_moved_aside(err, placed, html)
 
-    manifest = download_dataset("gp", spec, dest)  # the rerun fetches the good archive
+    manifest = fetch_dataset("gp", spec, dest)  # the rerun fetches the good archive
     assert (dest / "manifest.json").is_file() and placed.is_file()
     assert manifest["downloads"][0]["sha256"] == hashlib.sha256(archive.read_bytes()).hexdigest()
     assert len(list((dest / "night_right").glob("Image*.jpg"))) == 3
@@ -150,7 +150,7 @@ def test_corrupt_zip_crc_error_is_moved_aside(tmp_path):
     archive.write_bytes(bytes(data))
     dest = tmp_path / "dest"
     with pytest.raises(DownloadError, match="corrupt archive.*CRC") as err:
-        download_dataset("gp", _spec(archive), dest)
+        fetch_dataset("gp", _spec(archive), dest)
     _assert_moved_aside(err, dest / ".download" / archive.name, bytes(data))
 
 
@@ -164,7 +164,7 @@ def test_truncated_tar_gz_is_moved_aside(tmp_path):
     archive.write_bytes(truncated)
     dest = tmp_path / "dest"
     with pytest.raises(DownloadError, match=r"GardensPoint_Walking.tar.gz is a corrupt archive"):
-        download_dataset("gp", _spec(archive, filename=archive.name), dest)
+        fetch_dataset("gp", _spec(archive, filename=archive.name), dest)
     assert (dest / ".download" / "GardensPoint_Walking.tar.gz.bad").read_bytes() == truncated
     assert not (dest / ".download" / "GardensPoint_Walking.tar.gz").exists()
     assert not (dest / "manifest.json").exists()
@@ -174,10 +174,10 @@ def test_wrong_checksum_is_moved_aside(tmp_path):
     archive = _zip(tmp_path)
     dest = tmp_path / "dest"
     with pytest.raises(DownloadError, match="checksum mismatch.*expected sha256 0000") as err:
-        download_dataset("gp", _spec(archive, "0" * 64), dest)
+        fetch_dataset("gp", _spec(archive, "0" * 64), dest)
     _assert_moved_aside(err, dest / ".download" / archive.name, archive.read_bytes())
     digest = hashlib.sha256(archive.read_bytes()).hexdigest()
-    assert download_dataset("gp", _spec(archive, digest), dest)["downloads"][0]["sha256"] == digest
+    assert fetch_dataset("gp", _spec(archive, digest), dest)["downloads"][0]["sha256"] == digest
 
 
 def test_archive_without_the_layout_is_moved_aside(tmp_path):
@@ -188,7 +188,7 @@ def test_archive_without_the_layout_is_moved_aside(tmp_path):
         match=r"does not have the gardens_point layout: no folder 'day_left' in it "
         r"\(expected the traverse folders day_left, day_right, night_right\)",
     ) as err:
-        download_dataset("gp", _spec(archive), dest)
+        fetch_dataset("gp", _spec(archive), dest)
     _assert_moved_aside(err, dest / ".download" / archive.name, archive.read_bytes())
     assert not (dest / "left").exists()
 
@@ -217,11 +217,13 @@ def test_failing_job_prints_one_line_and_no_traceback_on_the_terminal(tmp_path):
     assert "not a zip or tar archive" in errors[0] and "moved it aside to" in errors[0]
     assert errors[0].endswith(f"(traceback: {log_file})")
     assert TRACEBACK not in terminal, terminal
-    assert "DatasetSpec(" not in terminal, "the call line with the arguments is for the log only"
+    assert "{'dataset': 'gp'" not in terminal, (
+        "the call line with the arguments is for the log only"
+    )
     assert f"log: {log_file}" in terminal  # Snakemake's own rule-error block names it too
 
     log = (tmp_path / log_file).read_text()
-    assert "DEBUG vprscale] download_dataset('gp', DatasetSpec(" in log
+    assert "DEBUG vprscale] download_dataset({'dataset': 'gp', 'kind': " in log
     assert log.count("\nvprscale.datasets.download.DownloadError: ") == 1  # one traceback's end
     assert log.count("ERROR vprscale] download_dataset failed") == 1
     assert placed.with_name(placed.name + ".bad").is_file() and not placed.exists()

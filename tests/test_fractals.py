@@ -11,15 +11,18 @@ import cv2
 import numpy as np
 import pytest
 
+from vprscale.deep import store as curated_store
+from vprscale.deep.store import read_store
 from vprscale.synthetic import fractals, generate_fractal_store
 from vprscale.synthetic.fractals import (
     FILL_POINTS,
     IFS,
     chaos_game,
     filling_rate,
+    generate_fractals,
     ifs_filling_rate,
+    merge_fractal_conf,
     render_points,
-    resolve_fractal_conf,
 )
 
 N_CLASSES, N_TRAIN, N_VAL, SIZE = 4, 5, 1, 64
@@ -37,10 +40,15 @@ SIERPINSKI = IFS(
 )
 
 
+def generate(conf: dict, out: Path, num_workers: int | None = None) -> dict:
+    """What the rule is given and does: the conf merged (by the plan), then the store."""
+    return generate_fractal_store(merge_fractal_conf(conf), out, num_workers=num_workers)
+
+
 @pytest.fixture(scope="module")
 def store(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("fractals")
-    return out, generate_fractal_store(TINY, out, num_workers=2)
+    return out, generate(TINY, out, num_workers=2)
 
 
 def read_csv(path: Path) -> tuple[list[str], list[dict[str, str]]]:
@@ -96,7 +104,7 @@ def test_layout_manifest_and_store(store):
         "n_classes": N_CLASSES,
         "n_train": N_CLASSES * N_TRAIN,
         "n_val": N_CLASSES * N_VAL,
-        "conf": resolve_fractal_conf(TINY),
+        "conf": merge_fractal_conf(TINY),
     }
     ifs = json.loads((out / "ifs.json").read_text())
     assert [c["camera"] for c in ifs["classes"]] == [f"fractal_{k:04d}" for k in range(N_CLASSES)]
@@ -107,9 +115,21 @@ def test_layout_manifest_and_store(store):
         assert len(entry["instances"]) == N_TRAIN + N_VAL
 
 
+def test_the_rule_writes_a_store_that_training_reads(store, tmp_path):
+    out, _ = store
+    written = generate_fractals(merge_fractal_conf(TINY), {}, str(tmp_path / "store.json"), 2)
+    assert all_bytes(tmp_path) == all_bytes(out)  # the rule's store is the library's
+    assert written == json.loads((out / "store.json").read_text())
+    read = read_store(tmp_path)
+    assert read.n_classes == N_CLASSES and read.size == SIZE
+    assert read.cameras == [f"fractal_{k:04d}" for k in range(N_CLASSES)]
+    assert len(read.split("train")) == N_CLASSES * N_TRAIN
+    assert len(read.split("val")) == N_CLASSES * N_VAL
+
+
 def test_every_class_and_image_passes_the_filling_rate(store):
     out, _ = store
-    conf = resolve_fractal_conf(TINY)
+    conf = merge_fractal_conf(TINY)
     ifs_json = json.loads((out / "ifs.json").read_text())
     for k, entry in enumerate(ifs_json["classes"]):
         assert entry["fill"] >= conf["min_fill"]
@@ -124,9 +144,9 @@ def test_every_class_and_image_passes_the_filling_rate(store):
 
 def test_same_seed_same_bytes_other_seed_differs(store, tmp_path):
     out, _ = store
-    generate_fractal_store(TINY, tmp_path / "again", num_workers=1)
+    generate(TINY, tmp_path / "again", num_workers=1)
     assert all_bytes(tmp_path / "again") == all_bytes(out)
-    generate_fractal_store({**TINY, "seed": 4}, tmp_path / "other", num_workers=2)
+    generate({**TINY, "seed": 4}, tmp_path / "other", num_workers=2)
     first, other = all_bytes(out), all_bytes(tmp_path / "other")
     assert first.keys() == other.keys()
     images = [name for name in first if name.endswith(".jpg")]
@@ -173,22 +193,23 @@ def test_store_json_is_written_last_and_stale_output_removed(tmp_path, monkeypat
 
     monkeypatch.setattr(fractals, "render_instance", failing)
     with pytest.raises(RuntimeError, match="render failed"):
-        generate_fractal_store(TINY, out, num_workers=1)
+        generate(TINY, out, num_workers=1)
     assert not (out / "store.json").exists()
     assert not stale.parent.exists()
     assert not any((out / n).exists() for n in ("manifest.csv", "classes.csv", "ifs.json"))
     monkeypatch.setattr(fractals, "render_instance", real)
 
     written = []
-    for name in ("save_json", "save_text"):
-        original = getattr(fractals, name)
+    writers = ((fractals, "save_json"), (curated_store, "save_json"), (curated_store, "save_text"))
+    for module, name in writers:
+        original = getattr(module, name)
 
         def record(path, obj, original=original):
             written.append(Path(path).name)
             original(path, obj)
 
-        monkeypatch.setattr(fractals, name, record)
-    generate_fractal_store(TINY, out, num_workers=1)
+        monkeypatch.setattr(module, name, record)
+    generate(TINY, out, num_workers=1)
     assert written[-1] == "store.json" and written.count("store.json") == 1
     newest_image = max(p.stat().st_mtime_ns for p in (out / "images").rglob("*.jpg"))
     assert (out / "store.json").stat().st_mtime_ns >= newest_image
@@ -219,14 +240,14 @@ def test_store_json_is_written_last_and_stale_output_removed(tmp_path, monkeypat
 )
 def test_conf_errors_name_the_key(conf, key, tmp_path):
     with pytest.raises(ValueError, match=key):
-        generate_fractal_store(conf, tmp_path)
+        generate(conf, tmp_path)
     assert not any(tmp_path.iterdir())
 
 
 def test_unreachable_min_fill_is_named(tmp_path, monkeypatch):
     monkeypatch.setattr(fractals, "MAX_CANDIDATES", 5)
     with pytest.raises(ValueError, match="min_fill"):
-        generate_fractal_store({**TINY, "min_fill": 1.0}, tmp_path)
+        generate({**TINY, "min_fill": 1.0}, tmp_path)
     assert not (tmp_path / "store.json").exists()
 
 

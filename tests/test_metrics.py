@@ -1,4 +1,5 @@
-"""Hand-computed checks of vprscale.eval.metrics (the arithmetic is spelled out in the comments)."""
+"""Hand-computed checks of vprscale.eval.metrics and evaluate_matches (the arithmetic is spelled
+out in the comments)."""
 
 from __future__ import annotations
 
@@ -8,12 +9,12 @@ import scipy.sparse as sp
 from sklearn.metrics import auc as sk_auc
 from sklearn.metrics import precision_recall_curve
 
+from vprscale.eval.evaluate import evaluate_matches
 from vprscale.eval.metrics import (
     BestMatches,
     auc,
     auc_vprbench,
     best_matches,
-    evaluate,
     pr_curve,
     recall_at_100_precision,
     recall_at_k,
@@ -70,12 +71,12 @@ def test_recall_at_100p_worked_example():
     assert recall_at_100_precision(SCORES, CORRECT, HAS) == pytest.approx(1 / 4)
 
 
-def test_evaluate_worked_example_from_a_matrix():
+def test_evaluate_matches_worked_example_from_a_matrix():
     # 4 queries x 5 references, query q's best reference is q (scores as above), gt: q1 -> ref 4
     sim = similarity_for(SCORES, [0, 1, 2, 3], 5)
     gt = np.zeros((4, 5), bool)
     gt[[0, 1, 2, 3], [0, 4, 2, 3]] = True
-    res = evaluate(sim, gt)
+    res = evaluate_matches(sim, gt)
     assert res["auc"] == pytest.approx(55 / 96)
     assert res["auc_vprbench"] == pytest.approx(55 / 72)
     assert res["recall_at_100p"] == pytest.approx(1 / 4)
@@ -109,7 +110,7 @@ def test_query_without_match_counts_in_precision_not_recall():
 
     sim = similarity_for(scores, [0, 1, 1], 3)
     gt = np.array([[T, F, F], [F, F, F], [F, F, T]])
-    res = evaluate(sim, gt, ks=(1, 2))
+    res = evaluate_matches(sim, gt, ks=(1, 2))
     assert res["n_queries"] == 3 and res["n_queries_with_match"] == 2
     assert res["auc"] == pytest.approx(0.5)
     assert res["recall_at_1"] == pytest.approx(1 / 2)
@@ -211,8 +212,8 @@ def test_soft_ground_truth_changes_the_best_match():
     bm_sp = best_matches(sim, sp.csr_matrix(hard), soft=sp.csr_array(soft), k=4)
     np.testing.assert_array_equal(bm_sp.ranked, bm.ranked)
     np.testing.assert_array_equal(bm_sp.correct, bm.correct)
-    # evaluate: q0 correct at 0.6, q1 wrong at 0.5 -> (1/2, 1), (1/2, 1/2); auc = 1/2
-    res = evaluate(sim, hard, soft=soft, ks=(1, 2, 3))
+    # evaluate_matches: q0 correct at 0.6, q1 wrong at 0.5 -> (1/2, 1), (1/2, 1/2); auc = 1/2
+    res = evaluate_matches(sim, hard, soft=soft, ks=(1, 2, 3))
     assert res["auc"] == pytest.approx(0.5)
     # q1's hard ref 0 is third once ref 1 is dropped
     assert (res["recall_at_1"], res["recall_at_2"], res["recall_at_3"]) == (0.5, 0.5, 1.0)
@@ -226,7 +227,7 @@ def test_query_with_every_reference_ignored_has_no_candidate():
     bm = best_matches(sim, hard, soft=soft)
     np.testing.assert_array_equal(bm.index, [0, -1])
     assert bm.score[1] == -np.inf and not bm.correct[1]
-    res = evaluate(sim, hard, soft=soft, ks=(1,))
+    res = evaluate_matches(sim, hard, soft=soft, ks=(1,))
     # only q0 is ever accepted: (1, 1) -> auc 1
     np.testing.assert_allclose(res["precision"], [1, 1])
     assert res["auc"] == 1.0 and res["auc_vprbench"] == 1.0
@@ -251,7 +252,7 @@ def _banded_problem(n=40, seed=0):
 def test_topk_input_gives_the_same_results_as_the_full_matrix(use_soft):
     sim, hard, soft = _banded_problem()
     soft = soft if use_soft else None
-    full = evaluate(sim, hard, soft=soft)
+    full = evaluate_matches(sim, hard, soft=soft)
     # at most 4 soft-not-hard references per row, so K = 16 leaves >= 12 after filtering
     top = topk_from_similarity(sim, 16)
     rng = np.random.default_rng(3)
@@ -261,7 +262,7 @@ def test_topk_input_gives_the_same_results_as_the_full_matrix(use_soft):
         np.concatenate([np.take_along_axis(top.scores, perm, 1), np.full((40, 2), -np.inf)], 1),
     )
     for retrieval in (top, TopK(*shuffled), shuffled, topk_from_similarity(sim, 40)):
-        res = evaluate(retrieval, hard, soft=soft)
+        res = evaluate_matches(retrieval, hard, soft=soft)
         for key in ("auc", "auc_vprbench", "recall_at_1", "recall_at_5", "recall_at_10"):
             assert res[key] == pytest.approx(full[key]), key
         for key in ("recall_at_100p", "n_queries", "n_queries_with_match"):
@@ -277,9 +278,9 @@ def test_topk_input_gives_the_same_results_as_the_full_matrix(use_soft):
 def test_topk_too_short_for_recall_at_k():
     sim, hard, _ = _banded_problem()
     with pytest.raises(ValueError, match="recall@10"):
-        evaluate(topk_from_similarity(sim, 5), hard)
-    res = evaluate(topk_from_similarity(sim, 5), hard, ks=(1, 5))
-    assert res["recall_at_5"] == pytest.approx(evaluate(sim, hard, ks=(5,))["recall_at_5"])
+        evaluate_matches(topk_from_similarity(sim, 5), hard)
+    res = evaluate_matches(topk_from_similarity(sim, 5), hard, ks=(1, 5))
+    assert res["recall_at_5"] == pytest.approx(evaluate_matches(sim, hard, ks=(5,))["recall_at_5"])
 
 
 # --------------------------------------------------------------------------- recall@k
@@ -315,7 +316,7 @@ def test_recall_at_1_equals_fraction_of_correct_best_matches():
         bm = best_matches(sim, hard, soft=s)
         r1 = recall_at_k(bm.ranked, hard, ks=[1])[1]
         assert r1 == pytest.approx(bm.correct[bm.has_match].mean())
-        assert evaluate(sim, hard, soft=s)["recall_at_1"] == pytest.approx(r1)
+        assert evaluate_matches(sim, hard, soft=s)["recall_at_1"] == pytest.approx(r1)
 
 
 # --------------------------------------------------------------------------- confidence (SeqSLAM)
@@ -325,11 +326,11 @@ def test_confidence_replaces_the_score_not_the_match():
     sim = similarity_for([0.9, 0.8, 0.7], [0, 1, 0], 3)
     gt = np.eye(3, dtype=bool)  # q0, q1 correct; q2 wrong
     # by similarity the wrong q2 comes last: (1/3,1), (2/3,1), (2/3,2/3) -> auc 2/3
-    assert evaluate(sim, gt)["auc"] == pytest.approx(2 / 3)
+    assert evaluate_matches(sim, gt)["auc"] == pytest.approx(2 / 3)
     # confidence puts the wrong q2 first: 0.3: TP=0 FP=1 -> (0, 0); 0.2: TP=1 FP=1 -> (1/3, 1/2);
     # 0.1: TP=2 FP=1 -> (2/3, 2/3).  auc = [0,0]: 0; [0,1/3]: (0+1/2)/2*1/3 = 3/36;
     # [1/3,2/3]: (1/2+2/3)/2*1/3 = 7/36  -> 10/36
-    res = evaluate(sim, gt, confidence=[0.2, 0.1, 0.3])
+    res = evaluate_matches(sim, gt, confidence=[0.2, 0.1, 0.3])
     np.testing.assert_allclose(res["recall"], [0, 0, 1 / 3, 2 / 3])
     np.testing.assert_allclose(res["precision"], [1, 0, 1 / 2, 2 / 3])
     assert res["auc"] == pytest.approx(10 / 36)
@@ -344,7 +345,7 @@ def test_confidence_replaces_the_score_not_the_match():
 def test_perfect_matcher():
     rng = np.random.default_rng(0)
     sim = rng.random((12, 12)) + 2 * np.eye(12)
-    res = evaluate(sim, np.eye(12, dtype=bool))
+    res = evaluate_matches(sim, np.eye(12, dtype=bool))
     assert res["auc"] == pytest.approx(1.0)
     assert res["auc_vprbench"] == pytest.approx(1.0)
     for key in ("recall_at_1", "recall_at_5", "recall_at_10", "recall_at_100p"):
@@ -356,7 +357,7 @@ def test_every_best_match_wrong():
     rng = np.random.default_rng(0)
     sim = rng.random((12, 12)) + 2 * np.eye(12)
     gt = np.roll(np.eye(12, dtype=bool), 1, axis=1)  # the true match is never the argmax
-    res = evaluate(sim, gt)
+    res = evaluate_matches(sim, gt)
     assert res["auc"] == 0.0
     assert res["auc_vprbench"] == 0.0
     assert res["recall_at_1"] == 0.0 and res["recall_at_100p"] == 0.0
@@ -372,7 +373,7 @@ def test_shape_mismatch_errors_name_both_shapes():
     with pytest.raises(ValueError, match=r"\(3, 4\).*\(3, 5\)"):
         best_matches(np.zeros((3, 4)), np.zeros((3, 5), bool))
     with pytest.raises(ValueError, match=r"\(3, 5\).*\(3, 4\)"):
-        evaluate(np.zeros((3, 4)), np.zeros((3, 4), bool), soft=np.zeros((3, 5), bool))
+        evaluate_matches(np.zeros((3, 4)), np.zeros((3, 4), bool), soft=np.zeros((3, 5), bool))
     with pytest.raises(ValueError, match=r"\(2,\).*\(3,\)"):
         best_matches(np.zeros((3, 4)), np.zeros((3, 4), bool), confidence=[1.0, 2.0])
     with pytest.raises(ValueError, match=r"\(2,\).*\(3,\)"):
@@ -426,16 +427,16 @@ def test_recall_at_k_with_soft_refuses_a_ranking_too_short_to_decide():
     sim = np.array([[0.9, 0.8, 0.1]])
     hard = np.array([[F, T, F]])
     soft = np.array([[T, T, F]])
-    assert evaluate(sim, hard, soft=soft, ks=(1,))["recall_at_1"] == 1.0
+    assert evaluate_matches(sim, hard, soft=soft, ks=(1,))["recall_at_1"] == 1.0
     # a ranking longer than k: ref 1 moves up into the top 1 once ref 0 is dropped
     assert recall_at_k([[0, 1]], hard, ks=[1], soft=soft) == {1: 1.0}
     # a ranking exactly k = 1 long holds only the ignored ref 0: 0.0 was returned where 1 is
     # right; what follows ref 0 is unknown, so it is an error now
     with pytest.raises(ValueError, match=r"recall@1 cannot be decided.*query 0"):
         recall_at_k([[0]], hard, ks=[1], soft=soft)
-    # the same through evaluate with a top-1 retrieval
+    # the same through evaluate_matches with a top-1 retrieval
     with pytest.raises(ValueError, match="recall@1 cannot be decided"):
-        evaluate(topk_from_similarity(sim, 1), hard, soft=soft, ks=(1,))
+        evaluate_matches(topk_from_similarity(sim, 1), hard, soft=soft, ks=(1,))
     # decidable cases are unchanged: a hit among the kept references, a ranking that ends in
     # padding (no more candidates), or one that covers every reference
     assert recall_at_k([[1]], hard, ks=[1], soft=soft) == {1: 1.0}
@@ -456,7 +457,7 @@ def test_float64_scores_beyond_float32_are_still_candidates():
     np.testing.assert_array_equal(bm.correct, [T, T, T])
     # -inf is still "not a candidate": never ranked
     np.testing.assert_array_equal(bm.ranked, [[0, 1, -1], [1, 0, 2], [1, -1, -1]])
-    res = evaluate(sim, gt, ks=(1, 2))
+    res = evaluate_matches(sim, gt, ks=(1, 2))
     assert res["recall_at_1"] == 1.0 and res["auc"] == 1.0
     # an all -inf row has no candidate
     bm = best_matches(np.array([[-np.inf, -np.inf]]), np.array([[T, F]]))

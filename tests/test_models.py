@@ -86,7 +86,7 @@ def test_download_weights_checks_the_sha1_and_loads_into_a_trained_model(tmp_pat
 
     from vprscale.datasets.registry import Download
     from vprscale.deep import models
-    from vprscale.deep.models import download_weights, initial_model
+    from vprscale.deep.models import fetch_weights, initial_model, model_conf
 
     src = tmp_path / "published.caffemodel"
     blobs = _caffenet_file(src)
@@ -97,11 +97,11 @@ def test_download_weights_checks_the_sha1_and_loads_into_a_trained_model(tmp_pat
         "manual": "a test file",
     }
     monkeypatch.setitem(models.WEIGHT_FILES, "testnet", entry)
-    out = download_weights("testnet", tmp_path / "resources/weights/testnet.caffemodel")
+    out = fetch_weights("testnet", tmp_path / "resources/weights/testnet.caffemodel")
     assert out.read_bytes() == src.read_bytes()
     # a model trained from those weights takes every layer but fc8 (other class count)
     config = {"models": {"m": {"network": "caffenet", "caffemodel": str(out), "train_on": "x"}}}
-    model = initial_model(config, "m", num_classes=7, caffemodel=out)
+    model = initial_model(model_conf(config, "m"), num_classes=7, caffemodel=out)
     assert torch.equal(model.conv5.weight, torch.from_numpy(blobs["conv5"][0]))
     assert torch.equal(model.fc7.bias, torch.from_numpy(blobs["fc7"][1]))
     assert model.fc8.out_features == 7
@@ -109,5 +109,58 @@ def test_download_weights_checks_the_sha1_and_loads_into_a_trained_model(tmp_pat
     monkeypatch.setitem(models.WEIGHT_FILES, "testnet", {**entry, "sha1": "0" * 40})
     (tmp_path / "again").mkdir()
     with pytest.raises(ValueError, match=r"sha1 .* expected 0{40}; moved it aside"):
-        download_weights("testnet", tmp_path / "again/testnet.caffemodel")
+        fetch_weights("testnet", tmp_path / "again/testnet.caffemodel")
     assert not (tmp_path / "again/testnet.caffemodel").exists()
+
+
+def test_init_model_writes_the_one_model_file_format_and_load_model_reads_it(tmp_path):
+    import torch
+
+    from vprscale.deep.models import init_model, load_model, model_conf
+    from vprscale.deep.train.checkpoint import MODEL_FORMAT
+
+    conf = model_conf(CONFIG, "amosnet_random")
+    assert conf == {
+        "model": "amosnet_random",
+        "network": "amosnet",
+        "seed": 0,
+        "input_size": 227,
+        "init": "caffe",
+        "num_classes": None,
+        "caffemodel": None,
+        "init_from": None,
+        "init_layers": [],
+        "weights": "random-init",
+    }
+    conf["input_size"] = 67
+    path = tmp_path / "model.pt"
+    meta = init_model(conf, {}, str(path))
+    data = torch.load(path, weights_only=True)
+    assert set(data) == {"format", "state_dict", "meta"} and data["format"] == MODEL_FORMAT
+    assert data["meta"] == meta
+    assert meta == {
+        "model": "amosnet_random",
+        "network": "amosnet",
+        "num_classes": 2543,
+        "input_size": 67,
+        "input_scale": 1.0,
+        "weights": "random-init",
+    }
+    model, loaded = load_model(path)
+    assert loaded == meta
+    for key, value in data["state_dict"].items():
+        assert torch.equal(model.state_dict()[key], value)
+    # the seed decides the weights: the same conf gives the same file's weights
+    again = init_model(conf, {}, str(tmp_path / "again.pt"))
+    assert again == meta
+    other = torch.load(tmp_path / "again.pt", weights_only=True)["state_dict"]
+    assert all(torch.equal(other[k], v) for k, v in data["state_dict"].items())
+    # anything else is refused, naming the file and the format expected
+    torch.save({"state_dict": data["state_dict"], "meta": meta}, tmp_path / "old.pt")
+    with pytest.raises(ValueError, match=r"old.pt: not a vprscale model file: expected .*format"):
+        load_model(tmp_path / "old.pt")
+    torch.save({**data, "meta": {"model": "x"}}, tmp_path / "nometa.pt")
+    with pytest.raises(ValueError, match="nometa.pt: the model file does not say its network"):
+        load_model(tmp_path / "nometa.pt")
+    with pytest.raises(FileNotFoundError, match="missing.pt"):
+        load_model(tmp_path / "missing.pt")

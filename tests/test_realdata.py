@@ -5,7 +5,7 @@ import pytest
 
 from vprscale.baselines import seqslam as sq
 from vprscale.datasets import load_dataset
-from vprscale.eval import metrics
+from vprscale.eval.evaluate import evaluate_matches
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def chance_auc(gt, n_references: int, trials: int = 20) -> float:
     """Mean ``auc`` of a matcher that returns random similarities."""
     rng = np.random.default_rng(0)
     aucs = [
-        metrics.evaluate(rng.random((gt.shape[0], n_references)), gt.hard)["auc"]
+        evaluate_matches(rng.random((gt.shape[0], n_references)), gt.hard)["auc"]
         for _ in range(trials)
     ]
     return float(np.mean(aucs))
@@ -36,7 +36,7 @@ def test_seqslam_day_left_vs_night_right_is_far_above_chance(gardens_point):
     gt = ds.ground_truth("day_left", "night_right")  # +-2 frames
     D = sq.difference_matrix(frames["night_right"], frames["day_left"], chunk_size=1024)
     result = sq.seqslam(D, conf)
-    seq = metrics.evaluate(result["similarity"], gt.hard, confidence=result["confidence"])
+    seq = evaluate_matches(result["similarity"], gt.hard, confidence=result["confidence"])
     chance = chance_auc(gt, D.shape[1])
     # measured: seqslam auc 0.007, recall@1 0.070; chance auc ~0.0007, recall@1 ~0.025
     assert chance < 0.002

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from vprscale.match.matchfile import Matches, TopK, load_matches, save_matches
-from vprscale.match.sequence import sequence_conf, sequence_runs, sequence_stage
+from vprscale.match.sequence import match_sequence, sequence_conf, sequence_runs
 
 CONFIG = {
     "seqslam": {"sequence_length": 10, "enhance_window": 10, "v_min": 0.8, "v_max": 1.2},
@@ -25,7 +25,7 @@ def test_sequences_recover_a_diagonal_that_single_frames_miss(tmp_path):
     S = _noisy_diagonal()
     src, out = tmp_path / "cnn.npz", tmp_path / "seq.npz"
     save_matches(src, Matches(similarity=S, meta={"method": "cnn", "layer": "conv5"}))
-    sequence_stage(CONFIG, src, out)
+    match_sequence(sequence_conf(CONFIG), {"matches": src}, out)
     seq = load_matches(out)
     single = np.mean(S.argmax(1) == np.arange(60))
     sequenced = np.mean(np.abs(seq.similarity.argmax(1) - np.arange(60)) <= 1)
@@ -41,7 +41,7 @@ def test_an_increasing_affine_map_of_the_similarity_gives_the_same_matches(tmp_p
     for i, T in enumerate((S, 3 * S + 7)):
         src, out = tmp_path / f"s{i}.npz", tmp_path / f"o{i}.npz"
         save_matches(src, Matches(similarity=T, meta={"method": "cnn"}))
-        sequence_stage(CONFIG, src, out)
+        match_sequence(sequence_conf(CONFIG), {"matches": src}, out)
         outs.append(load_matches(out))
     np.testing.assert_array_equal(outs[0].similarity.argmax(1), outs[1].similarity.argmax(1))
     np.testing.assert_allclose(outs[0].confidence, outs[1].confidence, atol=1e-5)
@@ -51,7 +51,7 @@ def test_topk_matches_and_bad_runs_are_refused(tmp_path):
     src = tmp_path / "topk.npz"
     save_matches(src, Matches(topk=TopK(np.zeros((3, 2), np.int64), np.zeros((3, 2), np.float32))))
     with pytest.raises(ValueError, match="full similarity matrix"):
-        sequence_stage(CONFIG, src, tmp_path / "x.npz")
+        match_sequence(sequence_conf(CONFIG), {"matches": src}, tmp_path / "x.npz")
     assert not (tmp_path / "x.npz").exists()
     run = {"model": "m", "layer": "conv5", "encoder": "none"}
     assert sequence_runs({**CONFIG, "sequence": {"runs": [run]}}, {}) == [run]

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from vprscale.synthetic import generate_route_benchmark, generate_webcam_archive
+from vprscale.synthetic import generate_webcam_archive, render_route_benchmark
 
 N_FRAMES = 60
 SIZE = [128, 96]
@@ -43,7 +43,7 @@ WEBCAM_CONF = {
 @pytest.fixture(scope="module")
 def route(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("route")
-    return out, generate_route_benchmark(ROUTE_CONF, out)
+    return out, render_route_benchmark(ROUTE_CONF, out)
 
 
 @pytest.fixture(scope="module")
@@ -109,9 +109,9 @@ def test_route_is_deterministic(tmp_path: Path) -> None:
         "image_size": [64, 48],
         "traverses": {"a": {"condition": "day"}, "b": {"condition": "rain"}},
     }
-    first = generate_route_benchmark(conf, tmp_path / "first")
-    second = generate_route_benchmark(conf, tmp_path / "second")
-    generate_route_benchmark({**conf, "seed": 12}, tmp_path / "other")
+    first = render_route_benchmark(conf, tmp_path / "first")
+    second = render_route_benchmark(conf, tmp_path / "second")
+    render_route_benchmark({**conf, "seed": 12}, tmp_path / "other")
     assert first == second
     for name in ("a", "b"):
         rels = first["traverses"][name]["images"] + [f"{name}/positions.csv"]
@@ -179,11 +179,11 @@ def test_day_traverses_are_alike_but_not_identical(route: tuple[Path, dict]) -> 
 
 def test_route_config_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="n_frame"):
-        generate_route_benchmark({"n_frame": 3}, tmp_path)
+        render_route_benchmark({"n_frame": 3}, tmp_path)
     with pytest.raises(ValueError, match="sandstorm"):
-        generate_route_benchmark({"traverses": {"x": {"condition": "sandstorm"}}}, tmp_path)
+        render_route_benchmark({"traverses": {"x": {"condition": "sandstorm"}}}, tmp_path)
     with pytest.raises(ValueError, match="offset"):
-        generate_route_benchmark({"traverses": {"x": {"condition": "day", "offset": 1}}}, tmp_path)
+        render_route_benchmark({"traverses": {"x": {"condition": "day", "offset": 1}}}, tmp_path)
     assert not any(tmp_path.iterdir())
 
 

@@ -12,11 +12,12 @@ from pathlib import Path
 import pytest
 import yaml
 
-from vprscale.eval.metrics import BOOTSTRAP_METRICS, ci_columns
+from vprscale.eval.bootstrap import BOOTSTRAP_METRICS, ci_columns
 from vprscale.eval.tables import (
     AUC_CAPTION,
     CI_COLUMNS,
-    dataset_table_stage,
+    auc_table,
+    dataset_table,
     markdown_table,
     merge_tables,
     table_columns,
@@ -31,7 +32,7 @@ DESIGN_COLUMNS = (
 
 
 def record(dataset="alpha", query="night", method="sad", ks=(1, 5, 10), **extra) -> dict:
-    """An evaluation record as evaluate_stage writes it."""
+    """An evaluation record as the evaluate stage writes it."""
     return {
         "dataset": dataset,
         "reference": "day",
@@ -63,11 +64,20 @@ def write_records(folder: Path, records: list[dict]) -> list[Path]:
     return paths
 
 
+def run_dataset_table(records: list[Path], dataset: str, ks, table: Path, md: Path, html: Path):
+    """The dataset_table stage on these files (its conf, inputs and output as the rule has them)."""
+    dataset_table(
+        {"dataset": dataset, "recall_ks": list(ks)},
+        {"records": [str(p) for p in records]},
+        {"table": str(table), "markdown": str(md), "html": str(html)},
+    )
+
+
 def make_table(folder: Path, dataset: str, ks, records: list[dict]) -> Path:
-    """Write ``folder/{dataset}.csv`` (and .md, .html) with dataset_table_stage."""
+    """Write ``folder/{dataset}.csv`` (and .md, .html) with the dataset_table stage."""
     paths = write_records(folder / "records" / dataset, records)
     table = folder / f"{dataset}.csv"
-    dataset_table_stage(
+    run_dataset_table(
         paths, dataset, ks, table, folder / f"{dataset}.md", folder / f"{dataset}.html"
     )
     return table
@@ -131,6 +141,15 @@ def test_two_dataset_tables_merge_with_the_union_of_their_ks(tmp_path):
     assert by["beta"]["auc"] == "0.5000" and by["beta"]["n_queries"] == "12"
 
 
+def test_auc_table_stage_merges_its_tables_input(tmp_path):
+    alpha = make_table(tmp_path, "alpha", [1, 5], [record(ks=[1, 5])])
+    beta = make_table(tmp_path, "beta", [1], [record("beta", ks=[1])])
+    merge_tables([alpha, beta], tmp_path / "merged.csv")
+    rows = auc_table({}, {"tables": [str(alpha), str(beta)]}, str(tmp_path / "auc.csv"))
+    assert [r["dataset"] for r in rows] == ["alpha", "beta"]
+    assert (tmp_path / "auc.csv").read_bytes() == (tmp_path / "merged.csv").read_bytes()
+
+
 def test_merge_keeps_columns_it_does_not_know(tmp_path):
     alpha = make_table(tmp_path, "alpha", [1], [record()])
     columns, rows = read_csv(alpha)
@@ -166,12 +185,12 @@ def test_a_dataset_column_unlike_the_file_name_is_an_error_naming_the_file(tmp_p
 def test_a_record_of_another_dataset_or_without_a_requested_k_is_an_error(tmp_path):
     paths = write_records(tmp_path / "r1", [record("beta")])
     with pytest.raises(ValueError, match=re.escape(str(paths[0]))):
-        dataset_table_stage(
+        run_dataset_table(
             paths, "alpha", [1], *(tmp_path / f"a.{e}" for e in "csv md html".split())
         )
     paths = write_records(tmp_path / "r2", [record(ks=[1, 5])])
     with pytest.raises(ValueError, match=re.escape(str(paths[0])) + ".*recall_at_20"):
-        dataset_table_stage(
+        run_dataset_table(
             paths, "alpha", [1, 20], *(tmp_path / f"a.{e}" for e in "csv md html".split())
         )
 
@@ -190,7 +209,7 @@ def test_markdown_shows_queries_with_match_only_when_it_differs():
 
 
 def with_ci(**extra) -> dict:
-    """A record with bootstrap intervals, as evaluate_stage writes it with the bootstrap on."""
+    """A record with bootstrap intervals, as the evaluate stage writes it with the bootstrap on."""
     bounds = {
         "auc_ci_low": 0.4,
         "auc_ci_high": 0.6,

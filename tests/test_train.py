@@ -27,6 +27,8 @@ import yaml
 from torch import nn
 
 from vprscale.deep import train as T
+from vprscale.deep.store import StoreItem, read_store, write_store
+from vprscale.deep.train.checkpoint import MODEL_FORMAT, read_model_file
 from vprscale.io import write_image
 
 N_CLASSES, PER_CLASS, N_VAL, SIZE = 4, 10, 2, 32
@@ -37,7 +39,7 @@ COLOURS = [(220, 40, 40), (40, 200, 40), (40, 40, 220), (220, 220, 40)]
 def make_store(root: Path) -> Path:
     """A curated store: class c is camera c, a colour plus a class-specific stripe pattern."""
     rng = np.random.default_rng(0)
-    rows = []
+    items = []
     for c in range(N_CLASSES):
         for i in range(PER_CLASS):
             img = np.empty((SIZE, SIZE, 3), np.int64)
@@ -47,11 +49,7 @@ def make_store(root: Path) -> Path:
             rel = f"cam{c}/{i:03d}.jpg"
             write_image(root / rel, np.clip(img, 0, 255).astype(np.uint8))
             split = "val" if i < N_VAL else "train"
-            rows.append([rel, f"cam{c}", c, split, "synthetic", f"2017-01-{i + 1:02d} 12:00"])
-    with open(root / "manifest.csv", "w", newline="") as fh:
-        writer = csv.writer(fh)
-        writer.writerow(T.MANIFEST_COLUMNS)
-        writer.writerows(rows)
+            items.append(StoreItem(rel, f"cam{c}", c, split, "synthetic", f"2017-01-{i + 1:02d}"))
     meta = {
         "kind": "curated",
         "size": SIZE,
@@ -59,7 +57,7 @@ def make_store(root: Path) -> Path:
         "n_train": N_CLASSES * (PER_CLASS - N_VAL),
         "n_val": N_CLASSES * N_VAL,
     }
-    (root / "store.json").write_text(json.dumps(meta))
+    write_store(root, items, meta)
     return root
 
 
@@ -112,7 +110,7 @@ def run(conf, store, out, dropout=0.0, **kwargs):
 
 
 def weights(path) -> dict:
-    return torch.load(path, weights_only=True)["state_dict"]
+    return read_model_file(path)[0]
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -177,19 +175,20 @@ def test_conf_validation_names_the_key(key, value):
 def test_store_without_store_json_is_refused(tmp_path, store):
     (tmp_path / "manifest.csv").write_text((store / "manifest.csv").read_text())
     with pytest.raises(ValueError, match="incomplete or not a curated store"):
-        T.load_store(tmp_path)
+        read_store(tmp_path)
     with pytest.raises(ValueError, match="incomplete or not a curated store"):
-        T.train(FAST, TinyNet(), tmp_path, tmp_path / "out", train_tf, val_tf)
+        T.train(T.merge_conf(FAST), TinyNet(), tmp_path, tmp_path / "out", train_tf, val_tf)
     assert not (tmp_path / "out").exists()
     (tmp_path / "store.json").write_text(json.dumps({"kind": "webcams"}))
     with pytest.raises(ValueError, match="not a curated store"):
-        T.load_store(tmp_path)
+        read_store(tmp_path)
 
 
 def _broken(store: Path, tmp: Path, line: int, column: str, value: str) -> Path:
     """A copy of ``store`` in ``tmp`` with ``column`` of manifest line ``line`` (1 = header)
     replaced by ``value``."""
-    (tmp / "store.json").write_text((store / "store.json").read_text())
+    for name in ("store.json", "classes.csv"):
+        (tmp / name).write_text((store / name).read_text())
     rows = list(csv.reader(open(store / "manifest.csv", newline="")))
     header = rows[0]
     for row in rows[1:]:
@@ -207,20 +206,20 @@ def _broken(store: Path, tmp: Path, line: int, column: str, value: str) -> Path:
         ("class_index", "4", "class_index 4 outside 0..3"),
         ("class_index", "two", "not an integer"),
         ("split", "test", "split 'test'"),
-        ("image", "cam0/missing.jpg", "not found"),
+        ("image", "cam0/missing.jpg", "does not exist"),
         ("image", "../outside.jpg", "not a path inside the store"),
     ],
 )
 def test_bad_manifest_line_is_named(tmp_path, store, column, value, message):
     broken = _broken(store, tmp_path, 5, column, value)
-    with pytest.raises(ValueError, match=rf"manifest.csv line 5: .*{message}"):
-        T.load_store(broken)
+    with pytest.raises(ValueError, match=rf"manifest.csv: row at line 5 .*{message}"):
+        read_store(broken)
 
 
 def test_manifest_counts_must_match_store_json(tmp_path, store):
     broken = _broken(store, tmp_path, 2, "split", "train")  # one val image becomes train
     with pytest.raises(ValueError, match="n_train"):
-        T.load_store(broken)
+        read_store(broken)
 
 
 # ---- data order and augmentation
@@ -257,7 +256,7 @@ def test_stream_sampler_is_a_function_of_seed_and_iteration():
 
 
 def test_loader_output_does_not_depend_on_workers(store):
-    ds = T.StoreDataset(T.load_store(store), "train", train_tf, seed=3)
+    ds = T.StoreDataset(read_store(store), "train", train_tf, seed=3)
     results = []
     for workers in (0, 2):
         sampler = T.StreamBatchSampler(len(ds), 8, 3, 5, 5)
@@ -318,14 +317,16 @@ def test_training_learns_and_writes_its_outputs(trained, store):
     assert "git_revision" in config and config["world_size"] == 1
     assert config["store"]["n_classes"] == N_CLASSES and config["model_conf"]["name"] == "tiny"
     final = torch.load(out / "model.pt", weights_only=True)
-    assert final["num_classes"] == N_CLASSES and final["classes"] == [
+    assert final["format"] == MODEL_FORMAT and set(final) == {"format", "state_dict", "meta"}
+    meta = final["meta"]
+    assert meta["num_classes"] == N_CLASSES and meta["classes"] == [
         "cam0",
         "cam1",
         "cam2",
         "cam3",
     ]
-    assert final["model_conf"] == model.conf and final["summary"]["iterations"] == 40
-    assert final["summary"]["val_top1"] == summary["val_top1"] == rows[-1]["val_top1"]
+    assert meta["model_conf"] == model.conf and meta["summary"]["iterations"] == 40
+    assert meta["summary"]["val_top1"] == summary["val_top1"] == rows[-1]["val_top1"]
     for k, v in model.state_dict().items():
         assert torch.equal(final["state_dict"][k], v)
     ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
@@ -336,7 +337,8 @@ def test_training_learns_and_writes_its_outputs(trained, store):
     )
     # a finished run is not redone: its summary comes back and its weights are loaded
     again = TinyNet()
-    assert T.train(FAST, again, store, out, train_tf, val_tf)["seconds"] == summary["seconds"]
+    again_summary = T.train(T.merge_conf(FAST), again, store, out, train_tf, val_tf)
+    assert again_summary["seconds"] == summary["seconds"]
     assert torch.equal(again.fc.weight, model.fc.weight)
 
 
@@ -392,6 +394,27 @@ def test_resume_refuses_changed_results_and_extends(store, tmp_path):
     _, fresh = run({"iterations": 4, "val_every": 4, "lr": 0.1}, store, out, resume=False)
     assert fresh["resumed_from"] is None
     assert len(T.read_history(out / "history.csv")) == 1
+
+
+def test_pipeline_runs_move_a_checkpoint_of_other_settings_or_inputs_aside(store, tmp_path):
+    """With ``inputs`` (the train_model rule), a checkpoint of other settings or other inputs is
+    stale: moved aside and trained afresh, where a library run would refuse it."""
+    out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
+    stale = out / "checkpoint.pt.stale"
+    run(conf, store, out, inputs={"files": "a"})
+    assert json.loads((out / "train_inputs.json").read_text()) == {"files": "a"}
+    (out / "model.pt").unlink()
+    _, summary = run({**conf, "iterations": 12}, store, out, inputs={"files": "a"})
+    assert summary["resumed_from"] == 8 and not stale.exists()  # same inputs: resumed
+    (out / "model.pt").unlink()
+    _, summary = run({**conf, "iterations": 12}, store, out, inputs={"files": "b"})
+    assert summary["resumed_from"] is None and stale.is_file()  # other inputs: afresh
+    assert json.loads((out / "train_inputs.json").read_text()) == {"files": "b"}
+    stale.unlink()
+    (out / "model.pt").unlink()
+    _, summary = run({**conf, "iterations": 12, "lr": 0.1}, store, out, inputs={"files": "b"})
+    assert summary["resumed_from"] is None and stale.is_file()  # other settings: afresh
+    assert T.read_history(out / "history.csv")[-1]["lr"] == 0.1
 
 
 # ---- subprocess runs: kill and resume, DDP
@@ -478,9 +501,9 @@ def test_killed_run_resumes_to_the_uninterrupted_result(store, tmp_path):
     assert 0 < stopped_at < 36
     _finish(_python(THIS, store, broken, *common, "--workers", "2", stderr=subprocess.DEVNULL))
     _finish(uninterrupted)
-    resumed = torch.load(broken / "model.pt", weights_only=True)
-    assert resumed["summary"]["resumed_from"] == stopped_at
-    a, b = weights(straight / "model.pt"), resumed["state_dict"]
+    resumed, resumed_meta = read_model_file(broken / "model.pt")
+    assert resumed_meta["summary"]["resumed_from"] == stopped_at
+    a, b = weights(straight / "model.pt"), resumed
     for name in a:
         assert torch.equal(a[name], b[name]), name  # bit-identical on CPU, same threads
     rows_a = T.read_history(straight / "history.csv")
@@ -516,10 +539,10 @@ def test_ddp_world_size_2_equals_single_process(store, tmp_path):
     assert sorted(p.name for p in ddp.iterdir()) == sorted(
         ["checkpoint.pt", "config.yaml", "curves.png", "history.csv", "model.pt"]
     )
-    final = torch.load(ddp / "model.pt", weights_only=True)
-    assert final["summary"]["world_size"] == 2
+    final, final_meta = read_model_file(ddp / "model.pt")
+    assert final_meta["summary"]["world_size"] == 2
     assert yaml.safe_load((ddp / "config.yaml").read_text())["world_size"] == 2
-    a, b = weights(single / "model.pt"), final["state_dict"]
+    a, b = weights(single / "model.pt"), final
     # Same global batches and, with each rank's loss weighted by its share, the same gradient up
     # to the order of float sums (DDP all-reduces the gradients of 4 + 3 samples, one process
     # sums 7 at once): not bit-identical, ~4e-7 apart after 20 steps.

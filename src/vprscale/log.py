@@ -7,7 +7,9 @@ the full traceback, once.
 
 from __future__ import annotations
 
+import inspect
 import logging
+import os
 import sys
 
 LOGGER_NAME = "vprscale"
@@ -76,3 +78,35 @@ def run_logged(log_file: str | None, func, *args, **kwargs):
             raise
         log.error("%s failed: %s  (traceback: %s)", name, _describe(err), log_file, exc_info=True)
         raise SystemExit(1) from None
+
+
+def _files(value):
+    """A Snakemake input/output entry as plain strings: ``str`` or ``list[str]``."""
+    return str(value) if isinstance(value, str | os.PathLike) else [str(v) for v in value]
+
+
+def rule_files(files) -> str | list[str] | dict[str, str | list[str]]:
+    """A rule's ``output`` (or ``input``) as a stage receives it: the dict of its names when it
+    has names, else its one file as ``str``, else the list of its files."""
+    named = dict(files.items())
+    if named:
+        return {k: _files(v) for k, v in named.items()}
+    files = [str(f) for f in files]
+    return files[0] if len(files) == 1 else files
+
+
+def run_rule(smk, stage):
+    """What every ``workflow/scripts/<rule>.py`` does: ``stage(conf, inputs, output[, threads])``
+    under :func:`run_logged`, with the rule's log.
+
+    ``conf`` is the rule's ``params.conf`` (its stage's conf, resolved once by
+    :func:`vprscale.plan.resolve` when the DAG is built; ``{}`` when it has none), ``inputs`` the
+    dict of its named inputs, ``output`` its outputs as :func:`rule_files` gives them, and
+    ``threads`` the rule's ``threads:`` for a stage that takes them. A script reads nothing else
+    (never ``snakemake.config``), so that what a job depends on is exactly what it is given.
+    """
+    params = dict(smk.params.items())
+    conf = params.get("conf", {})
+    inputs = {k: _files(v) for k, v in smk.input.items()}
+    kwargs = {"threads": smk.threads} if "threads" in inspect.signature(stage).parameters else {}
+    return run_logged(smk.log[0], stage, conf, inputs, rule_files(smk.output), **kwargs)

@@ -1,6 +1,40 @@
-# Classical baselines: SeqSLAM exactly as OpenSeqSLAM (seqslam: its own uint8 preprocessing and
-# difference matrix), and vprscale's improved SeqSLAM (seqslam_improved) and single-image SAD over
-# one shared difference matrix of float z-scores (vprscale.baselines.stages).
+# Classical baselines (vprscale.baselines): SeqSLAM exactly as OpenSeqSLAM (seqslam: its own
+# uint8 preprocessing and difference matrix), vprscale's improved SeqSLAM (seqslam_improved) and
+# single-image SAD over one shared difference matrix of float z-scores, and the SIFT bag-of-words
+# (bow: tf-idf cosine; bow_verified: its candidates re-ranked by RANSAC inliers), the paper's
+# FAB-MAP-style baseline. The vocabulary and the idf come from the pair's reference traverse only.
+
+
+def sad_inputs(wildcards):
+    base = f"results/baselines/{wildcards.dataset}"
+    if PLAN.config["matching"]["mode"] == "topk":
+        return {
+            "query": f"{base}/{wildcards.query}/seqslam_input.npy",
+            "reference": f"{base}/{wildcards.reference}/seqslam_input.npy",
+        }
+    return {
+        "difference": f"{base}/{wildcards.reference}/{wildcards.query}/sad_difference.npy"
+    }
+
+
+def bow_encode_inputs(wildcards):
+    """A traverse's SIFT file and its reference's vocabulary; a query also reads the reference's
+    BoW file for its idf (fitted on the reference only)."""
+    w = wildcards
+    base = f"results/baselines/{w.dataset}"
+    inputs = {
+        "sift": f"{base}/{w.traverse}/sift.h5",
+        "vocabulary": f"{base}/{w.reference}/bow_vocabulary/{PLAN.bow['vocabulary_size']}.npz",
+    }
+    if w.traverse != w.reference:
+        inputs["idf"] = f"{base}/{w.reference}/bow/{w.reference}.npz"
+    return inputs
+
+
+# every match file of every pair (all methods, cnn and cnn+seq included)
+rule baselines_all:
+    input:
+        PLAN.match_targets(),
 
 
 rule openseqslam_preprocess:
@@ -14,7 +48,7 @@ rule openseqslam_preprocess:
         "results/benchmarks/openseqslam_preprocess/{dataset}/{traverse}.tsv"
     threads: 2
     params:
-        conf=preprocess_params,
+        conf=stage_conf("openseqslam_preprocess"),
     script:
         "../scripts/openseqslam_preprocess.py"
 
@@ -30,13 +64,15 @@ rule openseqslam_difference:
     benchmark:
         "results/benchmarks/openseqslam_difference/{dataset}/{reference}/{query}.tsv"
     threads: 2
+    params:
+        conf=stage_conf("openseqslam_difference"),
     script:
         "../scripts/openseqslam_difference.py"
 
 
 rule match_seqslam:
     input:
-        "results/baselines/{dataset}/{reference}/{query}/openseqslam_difference.npy",
+        difference="results/baselines/{dataset}/{reference}/{query}/openseqslam_difference.npy",
     output:
         "results/matches/{dataset}/{reference}/{query}/seqslam.npz",
     log:
@@ -45,7 +81,7 @@ rule match_seqslam:
         "results/benchmarks/match_seqslam/{dataset}/{reference}/{query}.tsv"
     threads: 2
     params:
-        conf=config["seqslam"],
+        conf=stage_conf("match_seqslam"),
     script:
         "../scripts/match_seqslam.py"
 
@@ -61,7 +97,7 @@ rule seqslam_preprocess:
         "results/benchmarks/seqslam_preprocess/{dataset}/{traverse}.tsv"
     threads: 2
     params:
-        conf=preprocess_params,
+        conf=stage_conf("seqslam_preprocess"),
     script:
         "../scripts/seqslam_preprocess.py"
 
@@ -77,6 +113,8 @@ rule sad_difference:
     benchmark:
         "results/benchmarks/sad_difference/{dataset}/{reference}/{query}.tsv"
     threads: 4
+    params:
+        conf=stage_conf("sad_difference"),
     script:
         "../scripts/sad_difference.py"
 
@@ -90,14 +128,14 @@ rule match_sad:
         "results/logs/match_sad/{dataset}/{reference}/{query}.log",
     threads: 4
     params:
-        mode=config["matching"],
+        conf=stage_conf("match_sad"),
     script:
         "../scripts/match_sad.py"
 
 
 rule match_seqslam_improved:
     input:
-        "results/baselines/{dataset}/{reference}/{query}/sad_difference.npy",
+        difference="results/baselines/{dataset}/{reference}/{query}/sad_difference.npy",
     output:
         "results/matches/{dataset}/{reference}/{query}/seqslam_improved.npz",
     log:
@@ -106,6 +144,86 @@ rule match_seqslam_improved:
         "results/benchmarks/match_seqslam_improved/{dataset}/{reference}/{query}.tsv"
     threads: 2
     params:
-        conf=config["seqslam"],
+        conf=stage_conf("match_seqslam_improved"),
     script:
         "../scripts/match_seqslam_improved.py"
+
+
+rule sift_features:
+    input:
+        index="results/index/{dataset}/{traverse}.json",
+    output:
+        "results/baselines/{dataset}/{traverse}/sift.h5",
+    log:
+        "results/logs/sift_features/{dataset}/{traverse}.log",
+    benchmark:
+        "results/benchmarks/sift_features/{dataset}/{traverse}.tsv"
+    threads: 2
+    params:
+        conf=stage_conf("sift_features"),
+    script:
+        "../scripts/sift_features.py"
+
+
+rule bow_vocabulary:
+    input:
+        sift="results/baselines/{dataset}/{reference}/sift.h5",
+    output:
+        "results/baselines/{dataset}/{reference}/bow_vocabulary/{size}.npz",
+    log:
+        "results/logs/bow_vocabulary/{dataset}/{reference}/{size}.log",
+    benchmark:
+        "results/benchmarks/bow_vocabulary/{dataset}/{reference}/{size}.tsv"
+    wildcard_constraints:
+        size=r"\d+",
+    threads: 2
+    params:
+        conf=stage_conf("bow_vocabulary"),
+    script:
+        "../scripts/bow_vocabulary.py"
+
+
+rule bow_encode:
+    input:
+        unpack(bow_encode_inputs),
+    output:
+        "results/baselines/{dataset}/{traverse}/bow/{reference}.npz",
+    log:
+        "results/logs/bow_encode/{dataset}/{traverse}/{reference}.log",
+    threads: 1
+    params:
+        conf=stage_conf("bow_encode"),
+    script:
+        "../scripts/bow_encode.py"
+
+
+rule match_bow:
+    input:
+        query="results/baselines/{dataset}/{query}/bow/{reference}.npz",
+        reference="results/baselines/{dataset}/{reference}/bow/{reference}.npz",
+    output:
+        "results/matches/{dataset}/{reference}/{query}/bow.npz",
+    log:
+        "results/logs/match_bow/{dataset}/{reference}/{query}.log",
+    params:
+        conf=stage_conf("match_bow"),
+    script:
+        "../scripts/match_bow.py"
+
+
+rule verify_bow:
+    input:
+        matches="results/matches/{dataset}/{reference}/{query}/bow.npz",
+        query="results/baselines/{dataset}/{query}/sift.h5",
+        reference="results/baselines/{dataset}/{reference}/sift.h5",
+    output:
+        "results/matches/{dataset}/{reference}/{query}/bow_verified.npz",
+    log:
+        "results/logs/verify_bow/{dataset}/{reference}/{query}.log",
+    benchmark:
+        "results/benchmarks/verify_bow/{dataset}/{reference}/{query}.tsv"
+    threads: 2
+    params:
+        conf=stage_conf("verify_bow"),
+    script:
+        "../scripts/verify_bow.py"

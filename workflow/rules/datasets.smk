@@ -1,7 +1,30 @@
 # Inputs that the workflow makes itself: the synthetic benchmark and webcam archive (offline), and
 # explicit, checksummed downloads of the real benchmarks. Each writes manifest.json last, so a
 # half-written dataset is never taken as complete. Then the data layer every method reads: one
-# index (image list) per traverse and one checked ground truth per pair.
+# index (image list) per traverse and one checked ground truth per pair (vprscale.datasets).
+
+
+def dataset_manifest(wildcards):
+    """The file that says a dataset is on disk: generated/downloaded manifest, or none for root."""
+    return PLAN.dataset_manifest(wildcards.dataset) or []
+
+
+def ground_truth_inputs(wildcards):
+    """The pair's two indexes, and its ground-truth files (root: folders) or the manifest."""
+    w = wildcards
+    inputs = {
+        "reference": f"results/index/{w.dataset}/{w.reference}.json",
+        "query": f"results/index/{w.dataset}/{w.query}.json",
+    }
+    files = PLAN.inputs.pair_files(w.dataset, w.reference, w.query)
+    if files:
+        inputs["files"] = files
+    return inputs
+
+
+rule datasets_all:
+    input:
+        PLAN.dataset_targets(),
 
 
 rule generate_route_benchmark:
@@ -12,11 +35,11 @@ rule generate_route_benchmark:
     benchmark:
         "results/benchmarks/generate_route_benchmark/{dataset}.tsv"
     wildcard_constraints:
-        dataset=GENERATED_DATASETS,
+        dataset=alternatives(PLAN.generated_datasets()),
     params:
-        conf=generator_params,
+        conf=stage_conf("generate_route_benchmark"),
     script:
-        "../scripts/generate_routes.py"
+        "../scripts/generate_route_benchmark.py"
 
 
 rule download_dataset:
@@ -25,9 +48,9 @@ rule download_dataset:
     log:
         "results/logs/download_dataset/{dataset}.log",
     wildcard_constraints:
-        dataset=DOWNLOADED_DATASETS,
+        dataset=alternatives(PLAN.downloaded_datasets()),
     params:
-        dataset=dataset_params,
+        conf=stage_conf("download_dataset"),
     script:
         "../scripts/download_dataset.py"
 
@@ -40,27 +63,26 @@ rule generate_webcams:
     benchmark:
         "results/benchmarks/generate_webcams/{archive}.tsv"
     wildcard_constraints:
-        archive=GENERATED_WEBCAMS,
+        archive=alternatives(PLAN.generated_webcams()),
     params:
-        conf=webcam_generator_params,
+        conf=stage_conf("generate_webcams"),
     script:
         "../scripts/generate_webcams.py"
 
 
-# The one list of a traverse's frames. For a root: folder the params carry the fingerprint of its
+# The one list of a traverse's frames. For a root: folder the conf carries the fingerprint of its
 # files (names, sizes, mtimes) computed when the DAG is built, so an edited, added or removed
 # image reruns this job and what depends on it (Snakemake's params rerun trigger); generated and
 # downloaded datasets are tracked through their manifest.json.
 rule index_traverse:
     input:
-        dataset_manifest,
+        manifest=dataset_manifest,
     output:
         "results/index/{dataset}/{traverse}.json",
     log:
         "results/logs/index_traverse/{dataset}/{traverse}.log",
     params:
-        traverse=traverse_params,
-        fingerprint=traverse_fingerprint,
+        conf=stage_conf("index_traverse"),
     script:
         "../scripts/index_traverse.py"
 
@@ -75,7 +97,6 @@ rule ground_truth:
     log:
         "results/logs/ground_truth/{dataset}/{reference}/{query}.log",
     params:
-        ground_truth=gt_params,
-        fingerprint=ground_truth_fingerprint,
+        conf=stage_conf("ground_truth"),
     script:
         "../scripts/ground_truth.py"

@@ -1,102 +1,101 @@
-# Tables and figures, all marked for the HTML report (snakemake --report results/report.html).
-# One table per dataset, then auc.csv merges every dataset table in results/tables/ (also those of
-# runs with other configs), so that runs of different configs add up.
+# `snakemake --report`: its guard, and the record of the last successful run that the guard's
+# message names. The tables and figures it shows are declared report() outputs in eval.smk.
+import shlex
+
+import yaml
+
+from vprscale.io import save_text
+
+# written on success; read only by check_report_inputs (for its message)
+LAST_RUN = Path("results/.last_run.yaml")
 
 
-rule dataset_table:
-    input:
-        dataset_records,
-    output:
-        table=report(
-            "results/tables/{dataset}.csv",
-            caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "format": "CSV"},
+def _relative(path):
+    path, here = Path(path), Path.cwd()
+    return str(path.relative_to(here) if path.is_relative_to(here) else path)
+
+
+def _config_args():
+    """This run's config as command-line words: --configfile FILE... --config KEY=VALUE..."""
+    words = []
+    if workflow.overwrite_configfiles:
+        words += ["--configfile", *map(_relative, workflow.overwrite_configfiles)]
+    if workflow.config_settings.config_args:
+        words += ["--config", *map(str, workflow.config_settings.config_args)]
+    return words
+
+
+def record_last_run():
+    """Note the config of this successful run in results/.last_run.yaml. Nothing that a run
+    computes reads it: only check_report_inputs, to name the config in its message.
+    """
+    save_text(
+        LAST_RUN,
+        yaml.safe_dump(
+            {"args": _config_args(), "datasets": list(PLAN.datasets)}, sort_keys=False
         ),
-        markdown=report(
-            "results/tables/{dataset}.md",
-            caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "format": "Markdown"},
-        ),
-        html=report(
-            "results/tables/{dataset}.html",
-            caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "format": "HTML"},
-        ),
-    log:
-        "results/logs/dataset_table/{dataset}.log",
-    params:
-        recall_ks=config["evaluation"]["recall_ks"],
-    script:
-        "../scripts/dataset_table.py"
+    )
 
 
-rule auc_table:
-    input:
-        merged_tables(),
-    output:
-        report(
-            "results/tables/auc.csv",
-            caption="../report/auc.rst",
-            category="Tables",
-            subcategory="all datasets",
-            labels={"dataset": "all", "format": "CSV"},
-        ),
-    log:
-        "results/logs/auc_table.log",
-    script:
-        "../scripts/auc_table.py"
+def _report_file():
+    """The FILE of `snakemake --report [FILE]`, or None when not making a report (or when
+    --report-after-run makes it after running). The Snakefile is not told: read sys.argv.
+    """
+    args = sys.argv[1:]
+    if "--report-after-run" in args:
+        return None
+    for i, arg in enumerate(args):
+        if arg.startswith("--report="):
+            return arg.partition("=")[2]
+        if arg == "--report":
+            following = args[i + 1] if i + 1 < len(args) else ""
+            return (
+                following
+                if following and not following.startswith("-")
+                else "report.html"
+            )
+    return None
 
 
-# The encoders side by side on each network's last conv layer (the paper's Figure 5).
-rule encoder_table:
-    input:
-        "results/tables/{dataset}.csv",
-    output:
-        table="results/tables/encoders/{dataset}.csv",
-        markdown=report(
-            "results/tables/encoders/{dataset}.md",
-            caption="../report/encoders.rst",
-            category="Encoders",
-            subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "format": "Markdown"},
-        ),
-        figure=report(
-            "results/figures/{dataset}/encoders.png",
-            caption="../report/encoders.rst",
-            category="Encoders",
-            subcategory="{dataset}",
-            labels={"dataset": "{dataset}", "format": "figure"},
-        ),
-    log:
-        "results/logs/encoder_table/{dataset}.log",
-    params:
-        order=list(ENCODER_SPECS),
-    script:
-        "../scripts/encoder_table.py"
+def check_report_inputs():
+    """Stop `snakemake --report` early, with a one-line message, when the report files of this
+    config do not exist (Snakemake builds the report from the DAG of the config it is given, and
+    a missing report file is an error): typically the results are of a run with another
+    --configfile, which the message names if results/.last_run.yaml recorded it.
+    """
+    report_file = _report_file()
+    if report_file is None:
+        return
+    missing = [
+        f for f in PLAN.table_targets() + PLAN.figure_targets() if not Path(f).exists()
+    ]
+    if not missing:
+        return
+    what = (
+        f"snakemake --report: {len(missing)} report file(s) of this config are missing "
+        f"(e.g. {missing[0]})"
+    )
+    here = _config_args()
+    last = None
+    if LAST_RUN.is_file():
+        try:
+            last = yaml.safe_load(LAST_RUN.read_text())["args"]
+        except (OSError, yaml.YAMLError, KeyError, TypeError):
+            pass
+    if last is not None and last != here:
+        used = shlex.join(last) if last else "the default config (no --configfile)"
+        raise WorkflowError(
+            f"{what}; the last successful run used {used}: make its report with "
+            f"`snakemake --report {shlex.join([report_file, *last])}`, or run this config first"
+        )
+    raise WorkflowError(
+        f"{what}: pass the --configfile of the run whose report you want "
+        f"(`snakemake --report {report_file} --configfile <its config>`), or run this config first"
+    )
 
 
-rule pr_figure:
-    input:
-        pair_records,
-    output:
-        report(
-            "results/figures/{dataset}/{reference}/{query}/pr.png",
-            caption="../report/pr.rst",
-            category="Precision-recall",
-            subcategory="{dataset}",
-            labels={
-                "dataset": "{dataset}",
-                "reference": "{reference}",
-                "query": "{query}",
-            },
-        ),
-    log:
-        "results/logs/pr_figure/{dataset}/{reference}/{query}.log",
-    script:
-        "../scripts/pr_figure.py"
+check_report_inputs()
+
+
+onsuccess:
+    record_last_run()

@@ -86,13 +86,14 @@ properties:
       name: multiscale (the paper's pyramid max pooling), crosslayer (cross-convolutional-layer
       pooling), holistic (SPoC sum / MAC max pooling), or one of your own registered by its plugin
       file. Each entry holds the encoder's own conf keys (checked against its default_conf) and
-      optionally plugin, models and layers. Rows appear in the tables with encoder = the name.
+      optionally plugin, models and layers. Rows appear in the tables with encoder = the entry's name.
     type: object
     default: {}
     propertyNames: {pattern: "^[A-Za-z0-9_]+$", not: {const: none}}
     additionalProperties:
       type: [object, "null"]
       properties:
+        type: {description: "The registered encoder this entry runs (default: the entry's name), so that two settings of one encoder sit side by side, e.g. ms_vprbench: {type: multiscale, cells: vprbench}.", type: string, pattern: "^[A-Za-z0-9_]+$"}
         plugin: {description: A Python file that registers this encoder (relative to the run directory)., type: string}
         models: {description: Models to encode (default every cnn model)., type: array, items: {type: string}}
         layers:

@@ -1,7 +1,6 @@
-"""Merge the dataset tables into results/tables/auc.csv (vprscale.eval.tables.merge_tables)."""
+"""Rule auc_table: vprscale.eval.tables.auc_table."""
 
-from vprscale.eval.tables import merge_tables
-from vprscale.log import run_logged
+from vprscale.eval.tables import auc_table
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], merge_tables, list(sm.input), sm.output[0])
+run_rule(snakemake, auc_table)  # noqa: F821

@@ -1,8 +1,6 @@
-"""The visual vocabulary of a reference traverse
-(vprscale.baselines.bow.vocabulary_traverse_stage)."""
+"""Rule bow_vocabulary: vprscale.baselines.bow.vocabulary.bow_vocabulary."""
 
-from vprscale.baselines.bow import vocabulary_traverse_stage
-from vprscale.log import run_logged
+from vprscale.baselines.bow.vocabulary import bow_vocabulary
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], vocabulary_traverse_stage, sm.config, sm.input[0], sm.output[0])
+run_rule(snakemake, bow_vocabulary)  # noqa: F821

@@ -1,10 +1,6 @@
-"""Curate one webcam archive (vprscale.deep.curate.curate)."""
-
-from pathlib import Path
+"""Rule curate: vprscale.deep.curate.curate."""
 
 from vprscale.deep.curate import curate
-from vprscale.log import run_logged
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-out_dir = Path(sm.output[0]).parent
-run_logged(sm.log[0], curate, sm.params.conf, sm.params.root, out_dir, num_workers=sm.threads)
+run_rule(snakemake, curate)  # noqa: F821

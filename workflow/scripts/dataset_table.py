@@ -1,16 +1,6 @@
-"""One dataset's AUC table as CSV, Markdown and HTML (vprscale.eval.tables.dataset_table_stage)."""
+"""Rule dataset_table: vprscale.eval.tables.dataset_table."""
 
-from vprscale.eval.tables import dataset_table_stage
-from vprscale.log import run_logged
+from vprscale.eval.tables import dataset_table
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(
-    sm.log[0],
-    dataset_table_stage,
-    list(sm.input),
-    sm.wildcards.dataset,
-    sm.params.recall_ks,
-    sm.output.table,
-    sm.output.markdown,
-    sm.output.html,
-)
+run_rule(snakemake, dataset_table)  # noqa: F821

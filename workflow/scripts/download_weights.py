@@ -1,7 +1,6 @@
-"""Download a published .caffemodel (vprscale.deep.models.download_weights)."""
+"""Rule download_weights: vprscale.deep.models.download_weights."""
 
 from vprscale.deep.models import download_weights
-from vprscale.log import run_logged
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], download_weights, sm.wildcards.weightfile, sm.output[0])
+run_rule(snakemake, download_weights)  # noqa: F821

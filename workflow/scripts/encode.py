@@ -1,19 +1,6 @@
-"""Encode one traverse's cached activations (vprscale.encoders.encode.encode_stage)."""
+"""Rule encode_<encoder>: vprscale.encoders.encode.encode."""
 
-from vprscale.encoders.encode import encode_stage
-from vprscale.log import run_logged
+from vprscale.encoders.encode import encode
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-spec = sm.params.spec
-run_logged(
-    sm.log[0],
-    encode_stage,
-    sm.params.encoder,
-    spec["conf"],
-    spec["labels"],
-    sm.input.features,
-    sm.output[0],
-    sm.input.get("state"),
-    spec["plugin"],
-    spec["chunk_size"],
-)
+run_rule(snakemake, encode)  # noqa: F821

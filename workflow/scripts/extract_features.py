@@ -1,16 +1,6 @@
-"""Per-layer features of one traverse (vprscale.deep.extract.extract_stage)."""
+"""Rule extract_features: vprscale.deep.extract.extract_features."""
 
-from vprscale.deep.extract import extract_stage
-from vprscale.log import run_logged
+from vprscale.deep.extract import extract_features
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(
-    sm.log[0],
-    extract_stage,
-    sm.config,
-    sm.wildcards.model,
-    sm.input.model,
-    sm.input.index,
-    sm.output[0],
-    sm.threads,
-)
+run_rule(snakemake, extract_features)  # noqa: F821

@@ -1,10 +1,6 @@
-"""Generate a fractal pre-training store (vprscale.synthetic.generate_fractal_store)."""
+"""Rule generate_fractals: vprscale.synthetic.fractals.generate_fractals."""
 
-from pathlib import Path
+from vprscale.log import run_rule
+from vprscale.synthetic.fractals import generate_fractals
 
-from vprscale.log import run_logged
-from vprscale.synthetic import generate_fractal_store
-
-sm = snakemake  # noqa: F821
-out_dir = Path(sm.output[0]).parent
-run_logged(sm.log[0], generate_fractal_store, sm.params.conf, out_dir, num_workers=sm.threads)
+run_rule(snakemake, generate_fractals)  # noqa: F821

@@ -1,8 +1,6 @@
-"""List the frames of one traverse (vprscale.datasets.stages.index_stage)."""
+"""Rule index_traverse: vprscale.datasets.stages.index_traverse."""
 
-from vprscale.datasets.stages import index_stage
-from vprscale.log import run_logged
+from vprscale.datasets.stages import index_traverse
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-w = sm.wildcards
-run_logged(sm.log[0], index_stage, sm.config, w.dataset, w.traverse, sm.output[0])
+run_rule(snakemake, index_traverse)  # noqa: F821

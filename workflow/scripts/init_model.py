@@ -1,16 +1,6 @@
-"""Initial weights of a model that is not trained (vprscale.deep.models.init_stage)."""
+"""Rule init_model: vprscale.deep.models.init_model."""
 
-from vprscale.deep.models import init_stage
-from vprscale.log import run_logged
+from vprscale.deep.models import init_model
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-inputs = dict(sm.input.items())
-run_logged(
-    sm.log[0],
-    init_stage,
-    sm.config,
-    sm.wildcards.model,
-    sm.output[0],
-    inputs.get("init"),
-    inputs.get("caffemodel"),
-)
+run_rule(snakemake, init_model)  # noqa: F821

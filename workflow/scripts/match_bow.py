@@ -1,9 +1,6 @@
-"""bow matches of a pair (vprscale.baselines.bow.bow_match_stage)."""
+"""Rule match_bow: vprscale.baselines.bow.tfidf.match_bow."""
 
-from vprscale.baselines.bow import bow_match_stage
-from vprscale.log import run_logged
+from vprscale.baselines.bow.tfidf import match_bow
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(
-    sm.log[0], bow_match_stage, sm.params.matching, sm.input.query, sm.input.reference, sm.output[0]
-)
+run_rule(snakemake, match_bow)  # noqa: F821

@@ -1,16 +1,6 @@
-"""cnn matches of every row (layer x encoder) of one model on one pair
-(vprscale.deep.extract.cnn_match_rows_stage)."""
+"""Rule match_cnn_<group>: vprscale.match.cnn.match_cnn."""
 
-from vprscale.deep.extract import cnn_match_rows_stage
-from vprscale.log import run_logged
+from vprscale.log import run_rule
+from vprscale.match.cnn import match_cnn
 
-sm = snakemake  # noqa: F821
-run_logged(
-    sm.log[0],
-    cnn_match_rows_stage,
-    sm.config,
-    sm.wildcards.model,
-    sm.params.rows,
-    dict(sm.input.items()),
-    list(sm.output),
-)
+run_rule(snakemake, match_cnn)  # noqa: F821

@@ -1,7 +1,6 @@
-"""Single-image SAD matches (vprscale.baselines.stages.sad_stage)."""
+"""Rule match_sad: vprscale.baselines.sad.match_sad."""
 
-from vprscale.baselines.stages import sad_stage
-from vprscale.log import run_logged
+from vprscale.baselines.sad import match_sad
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], sad_stage, sm.config, dict(sm.input.items()), sm.output[0])
+run_rule(snakemake, match_sad)  # noqa: F821

@@ -1,7 +1,6 @@
-"""SeqSLAM matches exactly as OpenSeqSLAM (vprscale.baselines.stages.seqslam_stage)."""
+"""Rule match_seqslam: vprscale.baselines.openseqslam.match_seqslam."""
 
-from vprscale.baselines.stages import seqslam_stage
-from vprscale.log import run_logged
+from vprscale.baselines.openseqslam import match_seqslam
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], seqslam_stage, sm.config, sm.input[0], sm.output[0], sm.threads)
+run_rule(snakemake, match_seqslam)  # noqa: F821

@@ -1,7 +1,6 @@
-"""vprscale's improved SeqSLAM matches (vprscale.baselines.stages.seqslam_improved_stage)."""
+"""Rule match_seqslam_improved: vprscale.baselines.seqslam.match_seqslam_improved."""
 
-from vprscale.baselines.stages import seqslam_improved_stage
-from vprscale.log import run_logged
+from vprscale.baselines.seqslam import match_seqslam_improved
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], seqslam_improved_stage, sm.config, sm.input[0], sm.output[0], sm.threads)
+run_rule(snakemake, match_seqslam_improved)  # noqa: F821

@@ -1,7 +1,6 @@
-"""Sequence-match a cnn row's similarity matrix (vprscale.match.sequence.sequence_stage)."""
+"""Rule match_sequence: vprscale.match.sequence.match_sequence."""
 
-from vprscale.log import run_logged
-from vprscale.match.sequence import sequence_stage
+from vprscale.log import run_rule
+from vprscale.match.sequence import match_sequence
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], sequence_stage, sm.config, sm.input[0], sm.output[0], sm.threads)
+run_rule(snakemake, match_sequence)  # noqa: F821

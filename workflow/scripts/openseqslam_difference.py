@@ -1,15 +1,6 @@
-"""OpenSeqSLAM's difference matrix of a pair
-(vprscale.baselines.stages.openseqslam_difference_stage)."""
+"""Rule openseqslam_difference: vprscale.baselines.openseqslam.openseqslam_difference."""
 
-from vprscale.baselines.stages import openseqslam_difference_stage
-from vprscale.log import run_logged
+from vprscale.baselines.openseqslam import openseqslam_difference
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(
-    sm.log[0],
-    openseqslam_difference_stage,
-    sm.config,
-    sm.input.query,
-    sm.input.reference,
-    sm.output[0],
-)
+run_rule(snakemake, openseqslam_difference)  # noqa: F821

@@ -1,10 +1,6 @@
-"""OpenSeqSLAM's preprocessing of one traverse
-(vprscale.baselines.stages.openseqslam_preprocess_stage)."""
+"""Rule openseqslam_preprocess: vprscale.baselines.openseqslam.openseqslam_preprocess."""
 
-from vprscale.baselines.stages import openseqslam_preprocess_stage
-from vprscale.log import run_logged
+from vprscale.baselines.openseqslam import openseqslam_preprocess
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(
-    sm.log[0], openseqslam_preprocess_stage, sm.config, sm.input.index, sm.output[0], sm.threads
-)
+run_rule(snakemake, openseqslam_preprocess)  # noqa: F821

@@ -1,7 +1,6 @@
-"""Precision-recall figure of one traverse pair (vprscale.eval.figures.pr_figure)."""
+"""Rule pr_figure: vprscale.eval.figures.pr_figure."""
 
 from vprscale.eval.figures import pr_figure
-from vprscale.log import run_logged
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], pr_figure, list(sm.input), sm.output[0])
+run_rule(snakemake, pr_figure)  # noqa: F821

@@ -1,7 +1,6 @@
-"""SAD difference matrix of a traverse pair (vprscale.baselines.stages.difference_stage)."""
+"""Rule sad_difference: vprscale.baselines.sad.sad_difference."""
 
-from vprscale.baselines.stages import difference_stage
-from vprscale.log import run_logged
+from vprscale.baselines.sad import sad_difference
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], difference_stage, sm.config, sm.input.query, sm.input.reference, sm.output[0])
+run_rule(snakemake, sad_difference)  # noqa: F821

@@ -1,7 +1,6 @@
-"""Preprocess one traverse for SeqSLAM/SAD (vprscale.baselines.stages.preprocess_stage)."""
+"""Rule seqslam_preprocess: vprscale.baselines.sad.seqslam_preprocess."""
 
-from vprscale.baselines.stages import preprocess_stage
-from vprscale.log import run_logged
+from vprscale.baselines.sad import seqslam_preprocess
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], preprocess_stage, sm.config, sm.input.index, sm.output[0], sm.threads)
+run_rule(snakemake, seqslam_preprocess)  # noqa: F821

@@ -1,7 +1,6 @@
-"""SIFT features of one traverse (vprscale.baselines.bow.sift_traverse_stage)."""
+"""Rule sift_features: vprscale.baselines.bow.sift.sift_features."""
 
-from vprscale.baselines.bow import sift_traverse_stage
-from vprscale.log import run_logged
+from vprscale.baselines.bow.sift import sift_features
+from vprscale.log import run_rule
 
-sm = snakemake  # noqa: F821
-run_logged(sm.log[0], sift_traverse_stage, sm.config, sm.input.index, sm.output[0], sm.threads)
+run_rule(snakemake, sift_features)  # noqa: F821

@@ -1,20 +1,6 @@
-"""Train a model on its curated store (vprscale.deep.models.train_stage)."""
+"""Rule train_model: vprscale.deep.train.train_model."""
 
-from pathlib import Path
+from vprscale.deep.train import train_model
+from vprscale.log import run_rule
 
-from vprscale.deep.models import train_stage
-from vprscale.log import run_logged
-
-sm = snakemake  # noqa: F821
-inputs = dict(sm.input.items())
-run_logged(
-    sm.log[0],
-    train_stage,
-    sm.config,
-    sm.wildcards.model,
-    inputs["store"],
-    Path(sm.output.model).parent,
-    inputs.get("init"),
-    inputs.get("caffemodel"),
-    sm.threads,
-)
+run_rule(snakemake, train_model)  # noqa: F821

@@ -71,13 +71,16 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
+from vprscale.baselines.sad import write_difference, write_preprocessed
 from vprscale.baselines.seqslam import merge_conf, read_frames, row_blocks, run_blocks
 from vprscale.log import logger
+from vprscale.match.matchfile import Matches, save_matches
 
 # MATLAB's rgb2gray coefficients (the first row of inv([1 0.956 0.621; 1 -0.272 -0.647; 1 -1.106
 # 1.703]), as rgb2gray.m hard-codes them)
@@ -512,3 +515,39 @@ def openseqslam(
         DD.shape[0],
     )
     return result
+
+
+# ---- the stages of method seqslam ----------------------------------------------------------------
+def openseqslam_preprocess(conf: dict, inputs: dict, output: str, threads: int = 1) -> np.ndarray:
+    """Rule ``openseqslam_preprocess``: OpenSeqSLAM's preprocessing of one traverse, ``(N, h, w)``
+    uint8 (rgb2gray, patches). conf: ``image_size``, ``patch_size``; inputs: ``index``."""
+    return write_preprocessed(preprocess_traverse_exact, conf, inputs["index"], output, threads)
+
+
+def openseqslam_difference(conf: dict, inputs: dict, output: str) -> np.ndarray:
+    """Rule ``openseqslam_difference``: OpenSeqSLAM's difference matrix ``(Q, R)``, integer SAD /
+    number of references. conf: ``chunk_size``; inputs: ``query``, ``reference``."""
+    what = "OpenSeqSLAM difference matrix"
+    return write_difference(difference_matrix_exact, conf, inputs, output, what)
+
+
+def match_seqslam(conf: dict, inputs: dict, output: str, threads: int = 1):
+    """Rule ``match_seqslam``: OpenSeqSLAM's contrast enhancement and search, exactly.
+
+    conf: the merged SeqSLAM conf; inputs: ``difference``. The first and last ``ds/2`` queries
+    get no match, as in OpenSeqSLAM: their similarity rows are ``-inf`` (no candidate: never
+    accepted, not recalled at any K). Confidence = ``1 - min/min2``.
+    """
+    D = np.load(inputs["difference"])
+    t0 = time.perf_counter()
+    result = openseqslam(D, conf, num_threads=threads)
+    logger.info("OpenSeqSLAM on %s in %.2f s with %s", D.shape, time.perf_counter() - t0, conf)
+    similarity = result["similarity"]
+    similarity[~result["matched"]] = -np.inf
+    matches = Matches(
+        similarity=similarity,
+        confidence=result["confidence"],
+        meta={"method": "seqslam", "variant": "openseqslam-exact", "params": conf},
+    )
+    save_matches(output, matches)
+    return matches

@@ -66,6 +66,7 @@ from __future__ import annotations
 import math
 import numbers
 import os
+import time
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from typing import Any
@@ -74,6 +75,7 @@ import numpy as np
 
 from vprscale.defaults import merge_defaults
 from vprscale.log import logger
+from vprscale.match.matchfile import Matches, save_matches
 
 DEFAULT_CONF: dict[str, Any] = {
     "image_size": [64, 32],  # width, height (OpenSeqSLAM: [32 64] as rows, columns)
@@ -581,3 +583,20 @@ def seqslam(
         fill = float(finite.min()) - 1.0 if finite.size else -1.0
         similarity[impossible] = fill
     return {"similarity": similarity, "best": best, "confidence": confidence}
+
+
+def match_seqslam_improved(conf: dict, inputs: dict, output: str, threads: int = 1):
+    """Rule ``match_seqslam_improved``: vprscale's SeqSLAM over the SAD difference matrix of float
+    z-scores. conf: the merged SeqSLAM conf; inputs: ``difference``; the sequence search runs in
+    ``threads`` threads."""
+    D = np.load(inputs["difference"])
+    t0 = time.perf_counter()
+    result = seqslam(D, conf, num_threads=threads)
+    logger.info("SeqSLAM on %s in %.2f s with %s", D.shape, time.perf_counter() - t0, conf)
+    matches = Matches(
+        similarity=result["similarity"],
+        confidence=result["confidence"],
+        meta={"method": "seqslam_improved", "params": conf},
+    )
+    save_matches(output, matches)
+    return matches

@@ -166,7 +166,7 @@ def _find_layout_root(base: Path, first_traverse: str) -> Path:
     raise BadArchiveError(f"no folder {first_traverse!r} in it")
 
 
-def download_dataset(name: str, spec: DatasetSpec, dest_dir: str | Path) -> dict:
+def fetch_dataset(name: str, spec: DatasetSpec, dest_dir: str | Path) -> dict:
     """Fetch and unpack a registry dataset into ``dest_dir``; write ``manifest.json`` last.
 
     After unpacking, the traverse folders are moved directly under ``dest_dir`` so that
@@ -221,3 +221,11 @@ def download_dataset(name: str, spec: DatasetSpec, dest_dir: str | Path) -> dict
     manifest = {"kind": spec.kind, "name": name, "downloads": files}
     save_json(dest_dir / "manifest.json", manifest)
     return manifest
+
+
+def download_dataset(conf: dict, inputs: dict, output: str | Path) -> dict:
+    """Rule ``download_dataset``: :func:`fetch_dataset` of a registry dataset into the folder of
+    ``output`` (its ``manifest.json``, written last). conf: ``dataset`` (its name) and ``kind``."""
+    from .registry import dataset_spec
+
+    return fetch_dataset(conf["dataset"], dataset_spec(conf["kind"]), Path(output).parent)

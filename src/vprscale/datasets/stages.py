@@ -15,16 +15,38 @@ from vprscale.log import logger
 
 from .groundtruth import save_ground_truth
 from .index import TraverseIndex, load_index, save_index
-from .loader import load_dataset
+from .loader import Dataset, load_dataset
 
 
-def index_stage(config: dict, dataset: str, traverse: str, output: str | Path) -> TraverseIndex:
-    """List the frames of one traverse (manifest or folder) into ``output``."""
-    ds = load_dataset(dataset, config["datasets"][dataset])
+def _dataset(conf: dict) -> Dataset:
+    """The dataset of a stage's conf (``dataset``, ``kind``, ``root``, ``traverses``,
+    ``ground_truth``): only the traverses and settings that the stage depends on."""
+    return load_dataset(
+        conf["dataset"],
+        {
+            "kind": conf["kind"],
+            "root": conf["root"],
+            "traverses": conf["traverses"],
+            "ground_truth": conf.get("ground_truth", {}),
+        },
+    )
+
+
+def index_traverse(conf: dict, inputs: dict, output: str | Path) -> TraverseIndex:
+    """Rule ``index_traverse``: list the frames of one traverse (manifest or folder).
+
+    conf: ``dataset``, ``traverse``, ``kind``, ``root``, ``path``, ``pattern`` and
+    ``fingerprint`` (of a root: folder's files, a rerun trigger only); inputs: the dataset's
+    manifest, if generated or downloaded; output: ``results/index/{dataset}/{traverse}.json``.
+    """
+    traverse = conf["traverse"]
+    ds = _dataset(
+        {**conf, "traverses": {traverse: {"path": conf["path"], "pattern": conf["pattern"]}}}
+    )
     index = ds.index(traverse)
     logger.info(
         "%s/%s: %d frames from the %s of %s (fingerprint %s)",
-        dataset,
+        ds.name,
         traverse,
         len(index),
         "generator's manifest" if index.source == "manifest" else "folder listing",
@@ -35,18 +57,18 @@ def index_stage(config: dict, dataset: str, traverse: str, output: str | Path) -
     return index
 
 
-def ground_truth_stage(
-    config: dict,
-    dataset: str,
-    reference: str,
-    query: str,
-    reference_index: str | Path,
-    query_index: str | Path,
-    output: str | Path,
-) -> None:
-    """Ground truth of one pair over the frames of its two indexes, checked, into ``output``."""
-    ds = load_dataset(dataset, config["datasets"][dataset])
-    ref_idx, q_idx = load_index(reference_index), load_index(query_index)
+def ground_truth(conf: dict, inputs: dict, output: str | Path) -> None:
+    """Rule ``ground_truth``: the ground truth of one pair over the frames of its two indexes,
+    checked.
+
+    conf: ``dataset``, ``reference``, ``query``, ``kind``, ``root``, ``ground_truth`` (merged
+    over the registry's), ``traverses`` (the pair's two: ``path``, ``pattern``, ``positions``)
+    and ``fingerprint`` (of its files, a rerun trigger only); inputs: ``reference`` and ``query``
+    (their indexes) and ``files`` (correspondence or positions files), if any.
+    """
+    ds = _dataset(conf)
+    dataset, reference, query = ds.name, conf["reference"], conf["query"]
+    ref_idx, q_idx = load_index(inputs["reference"]), load_index(inputs["query"])
     truth = ds.ground_truth(reference, query, ref_idx, q_idx)
     meta = {
         "dataset": dataset,

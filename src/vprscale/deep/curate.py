@@ -3,8 +3,9 @@
 Chen et al. (ICRA 2017) built SPED from the AMOS webcam archive: fixed outdoor cameras, one camera
 = one place = one class, images from two months (February and August 2014), with unusable frames
 removed, about 500 training and 50 validation images per camera, resized to 256x256 for Caffe.
-:func:`curate` does that for any archive folder and writes a store that the training stage reads
-through :func:`read_store`.
+:func:`curate_archive` does that for any archive folder and writes a store in the one format of
+:mod:`vprscale.deep.store` (:func:`~vprscale.deep.store.write_store`), which training reads
+through :func:`~vprscale.deep.store.read_store`; :func:`curate` is the rule's entry point.
 
 Input layout: ``archive_dir/<camera>/<file>``, one folder per camera (hidden folders skipped; files
 at the top level, such as a generator's ``manifest.json``, are ignored), image files named by
@@ -91,19 +92,17 @@ Store layout written under ``out_dir`` (a rerun first removes ``store.json``, th
 
 When no camera is left, the report files (``removed.csv``, ``counts.csv``, ``summary.md``) are
 still written, to show why, but no ``manifest.csv``, ``classes.csv`` or ``store.json``, and
-:func:`curate` raises a ``ValueError`` with the counts per reason and the thresholds to relax.
+:func:`curate_archive` raises a ``ValueError`` with the counts per reason and the thresholds to
+relax.
 """
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 import re
-import shutil
 import zlib
-from collections.abc import Iterable, Sequence
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import datetime
@@ -113,9 +112,25 @@ from typing import Any
 import cv2
 import numpy as np
 
-from vprscale.datasets.index import TEMPORARY_SUFFIXES, is_image_file, natural_key
+from vprscale.datasets.index import is_image_file
+from vprscale.deep.archive import (
+    THUMBNAIL_SIZE,
+    FileCheck,
+    analyse_file,
+    list_archive,
+    parse_timestamp,
+)
+from vprscale.deep.store import (
+    IMAGES_DIR,
+    SPLITS,
+    STORE_KIND,
+    StoreItem,
+    clear_store,
+    csv_text,
+    write_store,
+)
 from vprscale.defaults import as_float, as_int, merge_defaults
-from vprscale.io import atomic_path, save_json, save_text
+from vprscale.io import atomic_path, save_text
 from vprscale.log import logger
 
 DEFAULT_CURATE_CONF: dict[str, Any] = {
@@ -146,28 +161,11 @@ REASONS = (
     "too_few",
     "over_cap",
 )
-SPLITS = ("train", "val")
-MANIFEST_COLUMNS = ("image", "camera", "class_index", "split", "source", "timestamp")
-CLASSES_COLUMNS = ("class_index", "camera", "n_train", "n_val")
 REMOVED_COLUMNS = ("source", "camera", "reason", "detail")
 COUNTS_COLUMNS = ("camera", "class_index", "total", "kept", "train", "val", *REASONS)
-STORE_FILE = "store.json"
-IMAGES_DIR = "images"
-REPORT_FILES = ("manifest.csv", "classes.csv", "removed.csv", "counts.csv", "summary.md")
-THUMBNAIL_SIZE = 16
-STORE_KIND = "curated"
+REPORT_FILES = ("removed.csv", "counts.csv", "summary.md")
 
 _MONTH = re.compile(r"^(\d{4})-(\d{2})$")
-_TIMESTAMP_PATTERNS = (
-    # AMOS: 20140203_143604
-    re.compile(r"^(\d{4})(\d{2})(\d{2})_(\d{2})(\d{2})(\d{2})$"),
-    # TILDE webcams: 2012_0104_09400 (the trailing digit is not part of the time)
-    re.compile(r"^(\d{4})_(\d{2})(\d{2})_(\d{2})(\d{2})\d$"),
-)
-_JPEG_MAGIC = b"\xff\xd8\xff"
-_JPEG_EOI = b"\xff\xd9"
-_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-_PNG_IEND = b"IEND\xaeB`\x82"
 
 
 # --------------------------------------------------------------------------------------------
@@ -230,152 +228,6 @@ def resolve_curate_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     c["max_val_per_camera"] = _optional_int(c["max_val_per_camera"], "max_val_per_camera", 1)
     c["seed"] = as_int(c["seed"], "seed", minimum=0)
     return c
-
-
-# --------------------------------------------------------------------------------------------
-# listing
-
-
-def parse_timestamp(name: str) -> datetime | None:
-    """Capture time from a file name (with or without suffix), or ``None`` when it has none.
-
-    ``20140203_143604`` (AMOS) and ``2012_0104_09400`` (TILDE webcams: 2012-01-04 09:40) are
-    recognised; a name that matches a pattern but is no valid date (month 13) is undated.
-    """
-    stem = Path(name).name.split(".")[0]
-    for pattern in _TIMESTAMP_PATTERNS:
-        match = pattern.match(stem)
-        if match is None:
-            continue
-        parts = [int(p) for p in match.groups()]
-        try:
-            return datetime(*parts)
-        except ValueError:
-            return None
-    return None
-
-
-def _sort_key(name: str) -> tuple[list, str]:
-    return natural_key(name), name
-
-
-def _skipped(path: Path) -> bool:
-    """Hidden files, temporary names and editor backups: never listed, never reported."""
-    name = path.name
-    if name.startswith(".") or name.endswith("~"):
-        return True
-    return any(s.lower() in TEMPORARY_SUFFIXES for s in path.suffixes)
-
-
-def list_archive(archive_dir: str | Path) -> list[tuple[str, list[Path]]]:
-    """``(camera, files)`` per camera folder of ``archive_dir``, both in the documented order.
-
-    ``files`` are every file of the folder except hidden and temporary ones (non-image files
-    included: curation reports them). Raises ``ValueError`` naming the folder if it does not
-    exist or holds no camera folder.
-    """
-    archive = Path(archive_dir)
-    if not archive.is_dir():
-        raise ValueError(f"webcam archive folder {archive} does not exist (or is not a folder)")
-    cameras = sorted(
-        (p for p in archive.iterdir() if p.is_dir() and not p.name.startswith(".")),
-        key=lambda p: _sort_key(p.name),
-    )
-    if not cameras:
-        raise ValueError(
-            f"webcam archive folder {archive} holds no camera folders "
-            "(expected one sub-folder of images per camera)"
-        )
-    listing = []
-    for cam in cameras:
-        files = []
-        for path in sorted(cam.iterdir(), key=lambda p: _sort_key(p.name)):
-            if _skipped(path):
-                logger.debug("skipping hidden or temporary file %s", path)
-            elif path.is_dir():
-                logger.warning("skipping folder %s inside camera folder %s", path.name, cam)
-            elif path.is_file():
-                files.append(path)
-        listing.append((cam.name, files))
-    return listing
-
-
-# --------------------------------------------------------------------------------------------
-# per-file checks
-
-
-@dataclass
-class _Result:
-    """What the analysis of one file found: a removal reason, or the resized image."""
-
-    reason: str | None = None
-    detail: str = ""
-    image: np.ndarray | None = None  # BGR, size x size
-    thumbnail: np.ndarray | None = None  # 16 x 16 grey float32
-
-
-def check_structure(data: bytes) -> tuple[str, str] | None:
-    """``(reason, detail)`` if the bytes are empty or a visibly cut JPEG/PNG, else ``None``."""
-    if not data:
-        return "undecodable", "empty file (0 bytes)"
-    end = data.rstrip(b"\x00")
-    if data.startswith(_JPEG_MAGIC) and not end.endswith(_JPEG_EOI):
-        return "truncated", (
-            f"JPEG without the end-of-image marker FF D9 at its end ({len(data)} bytes, "
-            f"ends with {end[-4:].hex(' ')}): cut short"
-        )
-    if data.startswith(_PNG_MAGIC) and not end.endswith(_PNG_IEND):
-        return "truncated", f"PNG without the IEND chunk at its end ({len(data)} bytes): cut short"
-    return None
-
-
-def analyse_file(path: Path, conf: dict[str, Any]) -> _Result:
-    """Read, check and resize one image file; never raises (a failure is a removal reason)."""
-    try:
-        data = path.read_bytes()
-    except OSError as err:
-        return _Result("undecodable", f"cannot read the file: {err}")
-    structural = check_structure(data)
-    if structural is not None:
-        return _Result(*structural)
-    try:
-        bgr = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR)
-    except Exception as err:  # OpenCV raises cv2.error on some malformed headers
-        return _Result("undecodable", f"OpenCV cannot decode it: {err}")
-    if bgr is None or bgr.size == 0:
-        return _Result(
-            "undecodable",
-            f"OpenCV cannot decode it ({len(data)} bytes starting with {data[:4].hex(' ')})",
-        )
-    try:
-        return _assess(bgr, conf)
-    except Exception as err:  # e.g. out of memory on an absurdly large image
-        return _Result("undecodable", f"cannot process the decoded image {bgr.shape}: {err}")
-
-
-def _assess(bgr: np.ndarray, conf: dict[str, Any]) -> _Result:
-    grey = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
-    mean, std = (float(v[0][0]) for v in cv2.meanStdDev(grey))
-    dark = float(np.count_nonzero(grey <= conf["black_pixel_level"])) / grey.size
-    if mean < conf["black_max_mean"] and dark >= conf["black_min_fraction"]:
-        return _Result(
-            "black",
-            f"pitch-black: mean grey {mean:.2f} < black_max_mean {conf['black_max_mean']:g} and "
-            f"{100 * dark:.1f}% of pixels <= black_pixel_level {conf['black_pixel_level']} "
-            f"(black_min_fraction {conf['black_min_fraction']:g})",
-        )
-    if std < conf["flat_max_std"]:
-        return _Result(
-            "flat",
-            f"one flat colour: grey std {std:.2f} < flat_max_std {conf['flat_max_std']:g} "
-            f"(mean grey {mean:.1f})",
-        )
-    thumbnail = cv2.resize(
-        grey, (THUMBNAIL_SIZE, THUMBNAIL_SIZE), interpolation=cv2.INTER_AREA
-    ).astype(np.float32)
-    size = conf["size"]
-    image = cv2.resize(bgr, (size, size), interpolation=cv2.INTER_AREA)
-    return _Result(image=image, thumbnail=thumbnail)
 
 
 # --------------------------------------------------------------------------------------------
@@ -453,15 +305,6 @@ def _write_jpeg(path: Path, bgr: np.ndarray, quality: int) -> None:
         buf.tofile(tmp)
 
 
-def _clear_store(out_dir: Path) -> None:
-    """Remove what an earlier curation wrote: ``store.json`` first, then images and reports."""
-    (out_dir / STORE_FILE).unlink(missing_ok=True)
-    if (out_dir / IMAGES_DIR).is_dir():
-        shutil.rmtree(out_dir / IMAGES_DIR)
-    for name in REPORT_FILES:
-        (out_dir / name).unlink(missing_ok=True)
-
-
 def _check_paths(archive: Path, out_dir: Path) -> None:
     a, o = archive.resolve(), out_dir.resolve()
     if o == a or o.is_relative_to(a) or a.is_relative_to(o / IMAGES_DIR):
@@ -523,7 +366,7 @@ def _curate_camera(
             continue
         to_read.append(entry)
 
-    usable: list[tuple[_Entry, _Result]] = []
+    usable: list[tuple[_Entry, FileCheck]] = []
     thumbnails = np.empty((len(to_read), THUMBNAIL_SIZE, THUMBNAIL_SIZE), dtype=np.float32)
     max_diff = conf["duplicate_max_diff"]
     for entry, result in zip(
@@ -554,7 +397,7 @@ def _curate_camera(
             )
         return cam
 
-    kept: list[tuple[_Entry, _Result]] = []
+    kept: list[tuple[_Entry, FileCheck]] = []
     for (entry, result), (split, within) in zip(
         usable, draw_splits(len(usable), camera, conf), strict=True
     ):
@@ -572,14 +415,6 @@ def _curate_camera(
         jobs.append((out_dir / entry.image, result.image))
     list(pool.map(lambda job: _write_jpeg(job[0], job[1], conf["jpeg_quality"]), jobs))
     return cam
-
-
-def _csv_text(columns: Iterable[str], rows: Iterable[Iterable[Any]]) -> str:
-    buf = io.StringIO()
-    writer = csv.writer(buf, lineterminator="\n")
-    writer.writerow(columns)
-    writer.writerows(rows)
-    return buf.getvalue()
 
 
 def _reason_totals(cameras: Sequence[_Camera]) -> dict[str, int]:
@@ -629,30 +464,29 @@ _RELAX = {
 }
 
 
-def curate(
-    conf: dict[str, Any] | None,
+def curate_archive(
+    conf: dict[str, Any],
     archive_dir: str | Path,
     out_dir: str | Path,
     num_workers: int = 1,
 ) -> dict[str, Any]:
     """Curate the webcam archive ``archive_dir`` into the store ``out_dir``; return a summary.
 
-    ``conf`` is merged over :data:`DEFAULT_CURATE_CONF` (see the module docstring for what each
-    key does); ``num_workers`` threads read, decode, resize and write images (runtime, not
-    experiment: it changes no output). Returns the contents of ``store.json`` plus ``removed``
-    (files per reason), ``n_files`` and ``n_cameras_dropped``.
+    ``conf`` is a conf resolved by :func:`resolve_curate_conf` (see the module docstring for
+    what each key does); ``num_workers`` threads read, decode, resize and write images (runtime,
+    not experiment: it changes no output). Returns the contents of ``store.json`` plus
+    ``removed`` (files per reason), ``n_files`` and ``n_cameras_dropped``.
 
-    Raises ``ValueError`` for a bad conf value (naming the key), an archive folder that does not
-    exist or holds no camera folder, an ``out_dir`` inside the archive, or when no camera is left
-    (with the counts per reason and the thresholds to relax).
+    Raises ``ValueError`` for an archive folder that does not exist or holds no camera folder,
+    an ``out_dir`` inside the archive, or when no camera is left (with the counts per reason and
+    the thresholds to relax).
     """
-    conf = resolve_curate_conf(conf)
     num_workers = as_int(num_workers, "num_workers", minimum=1)
     archive, out_dir = Path(archive_dir), Path(out_dir)
     logger.info("curating webcam archive %s -> %s with config %s", archive, out_dir, conf)
     listing = list_archive(archive)
     _check_paths(archive, out_dir)
-    _clear_store(out_dir)
+    clear_store(out_dir, also=REPORT_FILES)
     out_dir.mkdir(parents=True, exist_ok=True)
 
     cameras: list[_Camera] = []
@@ -695,12 +529,11 @@ def curate(
         for e in c.entries
         if e.reason is not None
     ]
-    summary = _summary(archive, cameras, conf, totals)
-
+    # the reports first: when no camera is left they show why (and no store is written)
+    save_text(out_dir / "removed.csv", csv_text(REMOVED_COLUMNS, removed_rows))
+    save_text(out_dir / "counts.csv", csv_text(COUNTS_COLUMNS, counts_rows))
+    save_text(out_dir / "summary.md", _summary(archive, cameras, conf, totals))
     if not kept:
-        save_text(out_dir / "removed.csv", _csv_text(REMOVED_COLUMNS, removed_rows))
-        save_text(out_dir / "counts.csv", _csv_text(COUNTS_COLUMNS, counts_rows))
-        save_text(out_dir / "summary.md", summary)
         removed = ", ".join(f"{r} {n}" for r, n in totals.items() if n) or "nothing"
         hints = "; ".join(
             _RELAX[r].format(
@@ -719,25 +552,19 @@ def curate(
             f"Every file's reason: {out_dir / 'removed.csv'}"
         )
 
-    manifest_rows = [
-        [
+    items = [
+        StoreItem(
             e.image,
             c.name,
             c.class_index,
             e.split,
             str(e.source),
             "" if e.timestamp is None else e.timestamp.isoformat(),
-        ]
+        )
         for c in kept
         for e in c.entries
         if e.reason is None
     ]
-    classes_rows = [[c.class_index, c.name, c.count("train"), c.count("val")] for c in kept]
-    save_text(out_dir / "manifest.csv", _csv_text(MANIFEST_COLUMNS, manifest_rows))
-    save_text(out_dir / "classes.csv", _csv_text(CLASSES_COLUMNS, classes_rows))
-    save_text(out_dir / "removed.csv", _csv_text(REMOVED_COLUMNS, removed_rows))
-    save_text(out_dir / "counts.csv", _csv_text(COUNTS_COLUMNS, counts_rows))
-    save_text(out_dir / "summary.md", summary)
     store = {
         "kind": STORE_KIND,
         "size": conf["size"],
@@ -747,7 +574,7 @@ def curate(
         "conf": conf,
         "archive": str(archive),
     }
-    save_json(out_dir / STORE_FILE, store)
+    write_store(out_dir, items, store)  # manifest.csv, classes.csv, then store.json last
     logger.info(
         "curated %s: %d of %d cameras kept, %d train + %d val images at %dx%d; removed %s",
         archive,
@@ -767,127 +594,15 @@ def curate(
     }
 
 
-# --------------------------------------------------------------------------------------------
-# reading a store
+def curate(conf: dict[str, Any], inputs: dict, output: str, threads: int = 1) -> dict[str, Any]:
+    """Rule ``curate``: curate one webcam archive into the store that ``output`` names.
 
-
-@dataclass(frozen=True)
-class StoreItem:
-    """One manifest row of a curated store."""
-
-    path: Path  # absolute or relative to the cwd: root / image
-    camera: str
-    class_index: int
-    split: str
-    timestamp: str
-
-
-@dataclass(frozen=True)
-class CuratedStore:
-    """A curated store read back by :func:`read_store` (every row already checked)."""
-
-    root: Path
-    size: int
-    n_classes: int
-    cameras: list[str]
-    rows: tuple[StoreItem, ...] = field(repr=False, default=())
-
-    def items(self, split: str) -> list[tuple[Path, int]]:
-        """``(image path, class index)`` of ``split`` (``train`` or ``val``), manifest order."""
-        if split not in SPLITS:
-            raise ValueError(f"split must be one of {', '.join(SPLITS)}, got {split!r}")
-        return [(r.path, r.class_index) for r in self.rows if r.split == split]
-
-
-def _read_csv(path: Path, columns: Sequence[str]) -> list[tuple[int, dict[str, str]]]:
-    """Rows of a store CSV with their line numbers; raises if missing or the header differs."""
-    if not path.is_file():
-        raise ValueError(f"curated store file {path} is missing")
-    with open(path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        if tuple(reader.fieldnames or ()) != tuple(columns):
-            raise ValueError(
-                f"{path}: header {reader.fieldnames} is not the expected {list(columns)}"
-            )
-        return [(reader.line_num, row) for row in reader]
-
-
-def _row_int(path: Path, line: int, row: dict[str, str], key: str) -> int:
-    value = row.get(key)
-    try:
-        return int(value)  # type: ignore[arg-type]
-    except (TypeError, ValueError):
-        raise ValueError(f"{path}: row at line {line}: {key} {value!r} is not an integer") from None
-
-
-def read_store(out_dir: str | Path) -> CuratedStore:
-    """Read the curated store in ``out_dir`` and check every manifest row.
-
-    Raises ``ValueError`` if ``store.json`` is absent (an incomplete or interrupted curation, or
-    not a store at all) or not a curated store's, or a row of ``manifest.csv`` / ``classes.csv``
-    is bad (class index out of range or not the camera of that class, split not train/val, image
-    file missing), naming the file and the line; and if the counts disagree with ``store.json``.
+    ``conf``: ``curate`` (the conf resolved by :func:`resolve_curate_conf` from the config's
+    ``curate:``), ``root`` (the archive folder: ``webcams.<a>.root``, or
+    ``resources/webcams/<a>`` for a generated one) and ``fingerprint`` (of a ``root:`` archive's
+    files, or None; not read: it only reruns the job when the files change). ``inputs``:
+    ``manifest`` (a generated archive's ``manifest.json``, a dependency only) or nothing.
+    ``output``: ``results/curated/<a>/store.json``; the store is its folder. ``threads`` worker
+    threads (:func:`curate_archive`'s ``num_workers``).
     """
-    root = Path(out_dir)
-    store_file = root / STORE_FILE
-    if not store_file.is_file():
-        raise ValueError(
-            f"{root} is incomplete or not a curated store: no {STORE_FILE} "
-            "(curation did not finish there; rerun it)"
-        )
-    try:
-        meta = json.loads(store_file.read_text())
-    except ValueError as err:
-        raise ValueError(f"{store_file} is not valid JSON: {err}") from None
-    if not isinstance(meta, dict) or meta.get("kind") != STORE_KIND:
-        raise ValueError(f"{store_file} is not a curated store's (kind != {STORE_KIND!r})")
-    try:
-        size = as_int(meta["size"], "size", minimum=1)
-        n_classes = as_int(meta["n_classes"], "n_classes", minimum=1)
-    except (KeyError, ValueError) as err:
-        raise ValueError(f"{store_file}: bad or missing size / n_classes ({err})") from None
-
-    classes_file = root / "classes.csv"
-    cameras: list[str] = []
-    for line, row in _read_csv(classes_file, CLASSES_COLUMNS):
-        index = _row_int(classes_file, line, row, "class_index")
-        if index != len(cameras):
-            raise ValueError(
-                f"{classes_file}: row at line {line}: class_index {index}, expected {len(cameras)}"
-            )
-        cameras.append(row["camera"])
-    if len(cameras) != n_classes:
-        raise ValueError(
-            f"{classes_file} lists {len(cameras)} classes, {store_file} says n_classes {n_classes}"
-        )
-
-    manifest = root / "manifest.csv"
-    rows = []
-    for line, row in _read_csv(manifest, MANIFEST_COLUMNS):
-        where = f"{manifest}: row at line {line} ({row.get('image')})"
-        if None in row or any(row.get(c) is None for c in MANIFEST_COLUMNS):
-            raise ValueError(f"{where}: expected {len(MANIFEST_COLUMNS)} fields")
-        image = Path(row["image"])
-        if not row["image"] or image.is_absolute() or ".." in image.parts:
-            raise ValueError(f"{where}: image {row['image']!r} is not a path inside the store")
-        index = _row_int(manifest, line, row, "class_index")
-        if not 0 <= index < n_classes:
-            raise ValueError(f"{where}: class_index {index} outside 0..{n_classes - 1}")
-        if row["camera"] != cameras[index]:
-            raise ValueError(
-                f"{where}: camera {row['camera']!r} is not class {index} ({cameras[index]!r})"
-            )
-        if row["split"] not in SPLITS:
-            raise ValueError(f"{where}: split {row['split']!r} is not one of {', '.join(SPLITS)}")
-        path = root / image
-        if not path.is_file():
-            raise ValueError(f"{where}: image file {path} does not exist")
-        rows.append(StoreItem(path, row["camera"], index, row["split"], row["timestamp"]))
-    for split in SPLITS:
-        n = sum(r.split == split for r in rows)
-        if meta.get(f"n_{split}") != n:
-            raise ValueError(
-                f"{manifest} has {n} {split} rows, {store_file} says n_{split} "
-                f"{meta.get(f'n_{split}')}"
-            )
-    return CuratedStore(root, size, n_classes, cameras, tuple(rows))
+    return curate_archive(conf["curate"], conf["root"], Path(output).parent, num_workers=threads)

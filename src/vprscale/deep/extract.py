@@ -1,6 +1,7 @@
-"""Per-layer CNN features of every frame of a traverse, and ``cnn`` matches between two traverses.
+"""Per-layer CNN features of every frame of a traverse (rule ``extract_features``).
 
-Feature cache (what the encoders read; never recomputed by later stages)::
+Feature cache (what the encoders and the ``cnn`` method read; never recomputed by later
+stages)::
 
     results/features/{dataset}/{traverse}/{model}.h5
         /{layer}     (N, C, H, W) for conv layers, (N, D) for fc layers, in frame order,
@@ -12,10 +13,8 @@ Feature cache (what the encoders read; never recomputed by later stages)::
 
 One forward pass per batch gives every layer (:func:`vprscale.deep.nets.extract_features`). Images
 are preprocessed as Caffe does (BGR, 0-255, mean subtracted, resized to 256x256, centre crop of
-the network's input size).
-
-``cnn`` matches compare a layer's flattened activations (encoder ``none``) with
-``cnn.metric`` (cosine by default) through :func:`vprscale.match.matchfile.match_descriptors`.
+the network's input size). The ``cnn`` matches of these features are
+:mod:`vprscale.match.cnn`'s.
 """
 
 from __future__ import annotations
@@ -23,46 +22,46 @@ from __future__ import annotations
 import json
 import time
 from concurrent.futures import ThreadPoolExecutor
-from pathlib import Path
 
 import numpy as np
 
 from vprscale.datasets.index import load_index
 from vprscale.io import atomic_path, read_image
 from vprscale.log import logger
-from vprscale.match.matchfile import Matches, match_descriptors, save_matches
 
 
-def extract_stage(
-    config: dict,
-    model_name: str,
-    model_file: str | Path,
-    index_file: str | Path,
-    output: str | Path,
-    threads: int = 1,
+def extract_features(
+    conf: dict, inputs: dict, output: str, threads: int = 1
 ) -> dict[str, tuple[int, ...]]:
-    """Extract every configured layer of ``model_name`` for the frames of one traverse index."""
+    """Rule ``extract_features``: every configured layer of a model for the frames of one
+    traverse; returns the shape of each layer's features.
+
+    ``conf``: ``model`` (its name), ``weights`` (its weights label, :func:`weights_label
+    <vprscale.deep.models.weights_label>`), ``layers`` (:func:`cnn_layers
+    <vprscale.deep.models.cnn_layers>`), ``dtype`` (``cnn.feature_dtype``), ``batch_size``
+    (``cnn.batch_size``), ``channels_last`` (``cnn.channels_last``). ``inputs``: ``model`` (its
+    model file) and ``index`` (the traverse's index). ``output``: the feature file
+    ``results/features/<d>/<t>/<m>.h5``. ``threads``: torch threads and image readers.
+    """
     import h5py
     import torch
 
-    from vprscale.deep.models import cnn_layers, load_model, weights_label
-    from vprscale.deep.nets import extract_features
+    from vprscale.deep import nets
+    from vprscale.deep.models import load_model
     from vprscale.deep.nets.preprocess import preprocess_batch, resize_for
 
-    cnn = config["cnn"]
     torch.set_num_threads(max(1, threads))
-    model, meta = load_model(model_file)
+    model_name, label, layers = conf["model"], conf["weights"], list(conf["layers"])
+    model, meta = load_model(inputs["model"])
     network = meta["network"]
-    layers = cnn_layers(config, model_name)
-    index = load_index(index_file)
+    index = load_index(inputs["index"])
     paths = index.verify()
-    dtype = np.dtype(cnn["feature_dtype"])
-    batch_size = int(cnn["batch_size"])
-    channels_last = bool(cnn.get("channels_last", True))
+    dtype = np.dtype(conf["dtype"])
+    batch_size = int(conf["batch_size"])
+    channels_last = bool(conf["channels_last"])
     model.eval()
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
-    label = weights_label(config, model_name)
     resize = resize_for(int(meta["input_size"]))
     logger.info(
         "extracting %s of %s (%s, weights %s) for %d frames of %s/%s, batch %d, %s",
@@ -91,7 +90,7 @@ def extract_stage(
             if channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             with torch.inference_mode():
-                feats = extract_features(model, batch, layers)
+                feats = nets.extract_features(model, batch, layers)
             for layer in layers:
                 arr = feats[layer].float().contiguous().numpy().astype(dtype, copy=False)
                 if layer not in datasets:
@@ -122,91 +121,3 @@ def extract_stage(
         shapes,
     )
     return shapes
-
-
-def read_layer(path: str | Path, layer: str) -> np.ndarray:
-    """One layer of a feature file as float32 ``(N, ...)``; an error names the file and layer."""
-    import h5py
-
-    path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"feature file not found: {path}")
-    with h5py.File(path, "r") as h5:
-        if layer not in h5:
-            raise KeyError(f"{path}: no layer {layer!r}; it has {', '.join(h5.keys())}")
-        return np.asarray(h5[layer], dtype=np.float32)
-
-
-def cnn_match_stage(
-    config: dict,
-    model_name: str,
-    layer: str,
-    query_features: str | Path,
-    reference_features: str | Path,
-    output: str | Path,
-    encoder: str = "none",
-    metric: str | None = None,
-) -> Matches:
-    """``cnn`` matches of one row: a layer's flattened activations (encoder ``none``, read from
-    the feature files) or an encoder's descriptors of a layer label (read from its descriptor
-    files, the same one-dataset-per-label layout). ``metric`` defaults to ``cnn.metric``."""
-    from vprscale.deep.models import weights_label
-
-    metric = metric or config["cnn"]["metric"]
-    query = read_layer(query_features, layer)
-    reference = read_layer(reference_features, layer)
-    query, reference = query.reshape(len(query), -1), reference.reshape(len(reference), -1)
-    if query.shape[1] != reference.shape[1]:
-        raise ValueError(
-            f"{layer}/{encoder}: query descriptors {query_features} have {query.shape[1]} "
-            f"dimensions but reference descriptors {reference_features} have {reference.shape[1]}"
-        )
-    meta = {
-        "method": "cnn",
-        "model": model_name,
-        "layer": layer,
-        "encoder": encoder,
-        "weights": weights_label(config, model_name),
-    }
-    t0 = time.perf_counter()
-    matches = match_descriptors(query, reference, metric, config["matching"], meta)
-    logger.info(
-        "cnn %s/%s/%s: %s x %s, %s in %.2f s",
-        model_name,
-        layer,
-        encoder,
-        query.shape,
-        reference.shape,
-        metric,
-        time.perf_counter() - t0,
-    )
-    save_matches(output, matches)
-    return matches
-
-
-def cnn_match_rows_stage(
-    config: dict,
-    model_name: str,
-    rows: list[dict],
-    inputs: dict[str, str | Path],
-    outputs: list[str | Path],
-) -> None:
-    """:func:`cnn_match_stage` for every row (``layer``, ``encoder``, ``metric``) of one model and
-    pair, in one process. ``inputs`` has ``query_<encoder>`` and ``reference_<encoder>``."""
-    if len(rows) != len(outputs):
-        raise ValueError(f"{len(rows)} rows but {len(outputs)} match files")
-    for row, output in zip(rows, outputs, strict=True):
-        encoder = row["encoder"]
-        missing = [k for k in (f"query_{encoder}", f"reference_{encoder}") if k not in inputs]
-        if missing:
-            raise KeyError(f"no input file(s) {', '.join(missing)} for encoder {encoder!r}")
-        cnn_match_stage(
-            config,
-            model_name,
-            row["layer"],
-            inputs[f"query_{encoder}"],
-            inputs[f"reference_{encoder}"],
-            output,
-            encoder=encoder,
-            metric=row.get("metric"),
-        )

@@ -25,14 +25,11 @@ stand-in is never passed off as real ImageNet weights.
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from vprscale.datasets.index import files_fingerprint
 from vprscale.datasets.registry import Download
-from vprscale.io import save_json
 from vprscale.log import logger
 
 # Published weights, by name (resources/weights/{name}.caffemodel). sha1 is the publisher's
@@ -237,16 +234,36 @@ def cnn_layers(config: dict, model: str) -> list[str]:
     return [x for x in available if x in chosen]
 
 
-# ---- model files -------------------------------------------------------------------------------
-def _meta(config: dict, name: str, num_classes: int) -> dict:
+# ---- model confs and files ---------------------------------------------------------------------
+def model_conf(config: dict, name: str) -> dict:
+    """What model ``name``'s initial weights depend on: the resolved ``models:`` entry, its name
+    and its weights label (the conf of :func:`init_model`, and ``model`` of
+    :func:`vprscale.deep.train.train_model`'s)."""
     spec = model_specs(config)[name]
     return {
         "model": name,
         "network": spec.network,
+        "seed": spec.seed,
+        "input_size": spec.input_size,
+        "init": spec.init,
+        "num_classes": spec.num_classes,
+        "caffemodel": spec.caffemodel,
+        "init_from": spec.init_from,
+        "init_layers": list(spec.init_layers),
+        "weights": weights_label(config, name),
+    }
+
+
+def model_meta(conf: dict, num_classes: int) -> dict:
+    """The ``meta`` of a model file of the model ``conf`` (:func:`model_conf`) describes."""
+    spec = model_spec(conf["model"], conf)
+    return {
+        "model": spec.name,
+        "network": spec.network,
         "num_classes": int(num_classes),
         "input_size": spec.input_size,
         "input_scale": float(model_input_scale(spec)),
-        "weights": weights_label(config, name),
+        "weights": conf["weights"],
     }
 
 
@@ -256,43 +273,21 @@ def model_input_scale(spec: ModelSpec) -> float:
     return 1.0 / PIXEL_STD if spec.init == "kaiming" else 1.0
 
 
-def save_model(path: str | Path, model, meta: dict) -> None:
-    """Write ``results/models/{model}/model.pt``: the state dict and what it is, atomically."""
-    import torch
-
-    from vprscale.io import atomic_path
-
-    with atomic_path(path) as tmp:
-        torch.save({"state_dict": model.state_dict(), "meta": meta}, tmp)
-
-
 def load_model(path: str | Path):
-    """The network of a model file and its meta (``network``, ``num_classes``, ``input_size``).
+    """The network of a model file and its meta (``network``, ``num_classes``, ``input_size``,
+    ``input_scale``, ...).
 
-    Reads the files :func:`save_model` writes and those :func:`vprscale.deep.train.train` writes
-    (``state_dict`` with the network's ``conf``); refuses a state dict that does not fit the
-    architecture, naming the layer, both shapes and the file.
+    Reads the one model-file format (:func:`vprscale.deep.train.checkpoint.read_model_file`,
+    written by :func:`init_model` and by training); refuses a file of another format, a meta that
+    does not say what network it is, and a state dict that does not fit the architecture (naming
+    the layer, both shapes and the file).
     """
-    import torch
-
     from vprscale.deep.nets import build_network, check_checkpoint_fits
+    from vprscale.deep.train.checkpoint import read_model_file
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"model file not found: {path}")
-    data = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(data, dict) or "state_dict" not in data:
-        raise ValueError(f"{path}: not a model file (no 'state_dict')")
-    meta = dict(data.get("meta") or {})
-    conf = data.get("conf") or data.get("model_conf") or {}
-    if not meta and conf:
-        meta = {
-            "network": conf.get("name") or conf.get("network"),
-            "num_classes": conf.get("num_classes"),
-            "input_size": conf.get("input_size", 227),
-            "input_scale": conf.get("input_scale", 1.0),
-        }
-    for key in ("network", "num_classes", "input_size"):
+    state_dict, meta = read_model_file(path)
+    for key in ("network", "num_classes", "input_size", "input_scale"):
         if meta.get(key) is None:
             raise ValueError(f"{path}: the model file does not say its {key}")
     model = build_network(
@@ -300,24 +295,24 @@ def load_model(path: str | Path):
         num_classes=int(meta["num_classes"]),
         input_size=int(meta["input_size"]),
         init="none",  # every weight comes from the file: skip the random initialisation (~1 s)
-        input_scale=float(meta.get("input_scale", 1.0)),
+        input_scale=float(meta["input_scale"]),
     )
-    check_checkpoint_fits(model, data["state_dict"], path)
-    model.load_state_dict(data["state_dict"])
+    check_checkpoint_fits(model, state_dict, path)
+    model.load_state_dict(state_dict)
     return model, meta
 
 
 def initial_model(
-    config: dict,
-    name: str,
+    conf: dict,
     num_classes: int | None = None,
     init_file: str | Path | None = None,
     caffemodel: str | Path | None = None,
 ):
-    """Model ``name`` with its initial weights (see the module docstring), before any training.
+    """The model ``conf`` (:func:`model_conf`) describes, with its initial weights (see the
+    module docstring), before any training.
 
-    The random initialisation is seeded by ``models.<name>.seed``; ``init_file`` is the model
-    file of ``init_from`` (its ``init_layers`` are copied, shapes checked); ``caffemodel`` a
+    The random initialisation is seeded by ``conf["seed"]``; ``init_file`` is the model file of
+    ``init_from`` (its ``init_layers`` are copied, shapes checked); ``caffemodel`` a
     ``.caffemodel`` loaded whole (for a trained model: every layer but fc8 when the class count
     differs).
     """
@@ -326,7 +321,8 @@ def initial_model(
     from vprscale.deep.nets import NETWORKS, build_network
     from vprscale.deep.nets.caffemodel import load_caffe_weights, read_caffemodel
 
-    spec = model_specs(config)[name]
+    name = conf["model"]
+    spec = model_spec(name, conf)
     n = num_classes or spec.num_classes or NETWORKS[spec.network].num_classes
     torch.manual_seed(spec.seed)
     model = build_network(spec.network, num_classes=n, input_size=spec.input_size, init=spec.init)
@@ -361,100 +357,36 @@ def initial_model(
     return model
 
 
-def init_stage(
-    config: dict,
-    name: str,
-    output: str | Path,
-    init_file: str | Path | None = None,
-    caffemodel: str | Path | None = None,
-) -> dict:
-    """Write the model file of a model that is not trained (a control, or published weights)."""
-    model = initial_model(config, name, None, init_file, caffemodel)
+# ---- the rules ----------------------------------------------------------------------------------
+def init_model(conf: dict, inputs: dict, output: str) -> dict:
+    """Rule ``init_model``: the model file of a model that is not trained (a control, or
+    published weights).
+
+    ``conf``: :func:`model_conf` of the model (``model``, ``network``, ``seed``, ``input_size``,
+    ``init``, ``num_classes``, ``caffemodel``, ``init_from``, ``init_layers``, ``weights``).
+    ``inputs``: ``init`` (the model file of ``init_from``) or ``caffemodel`` (a .caffemodel), or
+    neither. ``output``: ``results/models/<m>/model.pt``. Returns the file's meta.
+    """
+    from vprscale.deep.train.checkpoint import save_model
+
+    model = initial_model(conf, None, inputs.get("init"), inputs.get("caffemodel"))
     n = model.fc8.out_features
-    meta = _meta(config, name, n)
-    logger.info("model %s: %s, %d classes, weights %s", name, meta["network"], n, meta["weights"])
+    meta = model_meta(conf, n)
+    logger.info(
+        "model %s: %s, %d classes, weights %s", conf["model"], meta["network"], n, meta["weights"]
+    )
     save_model(output, model, meta)
     return meta
 
 
-def train_stage(
-    config: dict,
-    name: str,
-    store: str | Path,
-    out_dir: str | Path,
-    init_file: str | Path | None = None,
-    caffemodel: str | Path | None = None,
-    threads: int = 1,
-) -> dict:
-    """Train model ``name`` on its curated store (:func:`vprscale.deep.train.train`).
-
-    ``out_dir/model.pt`` is written last. A ``checkpoint.pt`` left by a killed run with the same
-    settings is resumed; one written with other settings (the job reran because they changed) is
-    moved aside to ``checkpoint.pt.stale`` and training starts afresh.
-    """
-    import torch
-
-    from vprscale.deep.nets.preprocess import train_transform, val_transform
-    from vprscale.deep.train import load_store, merge_conf, resume_conflicts, train
-
-    torch.set_num_threads(max(1, threads))
-    store_dir = Path(store).parent
-    n_classes = load_store(store_dir).n_classes
-    model = initial_model(config, name, n_classes, init_file, caffemodel)
-    spec = model_specs(config)[name]
-    conf = merge_conf({**config.get("train", {}), **config["models"][name].get("train", {})})
-    checkpoint = Path(out_dir) / "checkpoint.pt"
-    # what the run starts from: a checkpoint of another store or initial weights is stale too
-    inputs = {
-        "files": files_fingerprint([p for p in (store, init_file, caffemodel) if p]),
-        "model": {k: v for k, v in config["models"][name].items() if k != "train"},
-    }
-    inputs_file = Path(out_dir) / "train_inputs.json"
-    same_inputs = inputs_file.is_file() and json.loads(inputs_file.read_text()) == inputs
-    if checkpoint.is_file():
-        saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
-        bad = resume_conflicts(saved.get("conf", {}), conf) + ([] if same_inputs else ["inputs"])
-        if bad:
-            stale = checkpoint.with_name("checkpoint.pt.stale")
-            checkpoint.replace(stale)
-            logger.warning(
-                "%s was written with other settings (%s): moved aside to %s, training afresh",
-                checkpoint,
-                ", ".join(bad),
-                stale,
-            )
-    save_json(inputs_file, inputs)
-    logger.info(
-        "training %s (%s, weights %s) on %s: %d classes",
-        name,
-        spec.network,
-        weights_label(config, name),
-        store_dir,
-        n_classes,
-    )
-    summary = train(
-        conf,
-        model,
-        store_dir,
-        out_dir,
-        train_transform(spec.network, spec.input_size),
-        val_transform(spec.network, spec.input_size),
-        num_workers=max(0, threads - 1),
-    )
-    chance = 1.0 / n_classes
-    if summary.get("val_top1") is not None and summary["val_top1"] <= 1.5 * chance:
-        logger.warning(
-            "model %s: validation top-1 %.3f is at chance (%.3f for %d classes): it has learnt "
-            "nothing measurable; its rows are no better than its random-init control",
-            name,
-            summary["val_top1"],
-            chance,
-            n_classes,
-        )
-    return summary
+def download_weights(conf: dict, inputs: dict, output: str) -> Path:
+    """Rule ``download_weights``: ``conf``: ``name`` (the ``weightfile`` wildcard, a
+    :data:`WEIGHT_FILES` name); ``inputs``: none; ``output``:
+    ``resources/weights/<name>.caffemodel`` (:func:`fetch_weights`)."""
+    return fetch_weights(conf["name"], output)
 
 
-def download_weights(name: str, output: str | Path) -> Path:
+def fetch_weights(name: str, output: str | Path) -> Path:
     """Fetch a published ``.caffemodel`` (:data:`WEIGHT_FILES`) into ``output``, checksummed."""
     import hashlib
     import shutil

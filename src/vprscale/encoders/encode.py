@@ -8,8 +8,11 @@ registry)::
       crosslayer: {pca_dim: 32}              # an encoder conf key
       holistic: {pooling: max, models: [amosnet]}
       toy: {plugin: my_encoders/toy.py, layers: [conv5]}   # an encoder of your own
+      ms_vprbench: {type: multiscale, cells: vprbench}     # a second setting of one encoder
 
-Keys every entry may have besides the encoder's own conf: ``plugin`` (a Python file that
+Keys every entry may have besides the encoder's own conf: ``type`` (the registered encoder it
+runs; default: the entry's name, so two settings of one encoder can sit side by side under two
+names, the way hloc keeps a conf's name apart from its model's), ``plugin`` (a Python file that
 registers the encoder; a tracked input of its stages), ``models`` (default: every cnn model) and
 ``layers`` (layer labels, default: the encoder's own choice, e.g. every conv layer; a label whose
 layers a network does not have is skipped for that network).
@@ -41,7 +44,7 @@ from vprscale.encoders import METRICS, Encoder, get_encoder, load_plugin, source
 from vprscale.io import atomic_path, save_npz
 from vprscale.log import logger
 
-SPEC_KEYS = ("plugin", "models", "layers")
+SPEC_KEYS = ("type", "plugin", "models", "layers")
 
 
 @dataclass(frozen=True)
@@ -49,6 +52,7 @@ class EncoderSpec:
     """One configured encoder: its registry entry, merged conf, models and labels per model."""
 
     name: str
+    type: str  # the registry name: the entry's `type`, or its name
     encoder: Encoder
     conf: dict
     layers: dict  # model -> [layer label]
@@ -92,15 +96,17 @@ def encoder_specs(config: dict) -> dict[str, EncoderSpec]:
         entry = dict(entry or {})
         key = f"encoders.{name}"
         plugin = entry.pop("plugin", None)
+        kind = entry.pop("type", name)
         if plugin is not None:
             try:
                 load_plugin(plugin)
             except FileNotFoundError as err:
                 raise ValueError(f"config key {key}.plugin: {err}") from None
         try:
-            encoder = get_encoder(name)
+            encoder = get_encoder(kind)
         except KeyError as err:
-            raise ValueError(f"config key {key}: {err.args[0]}") from None
+            what = f"{key}.type" if kind != name else key
+            raise ValueError(f"config key {what}: {err.args[0]}") from None
         wanted_models = entry.pop("models", None)
         wanted_layers = entry.pop("layers", None)
         conf = merge_defaults(encoder.default_conf, entry, f"encoder {name!r} ({key})")
@@ -129,7 +135,7 @@ def encoder_specs(config: dict) -> dict[str, EncoderSpec]:
                 f"config key {key}.layers: none of {wanted_layers} is a conv layer that is "
                 f"extracted for {', '.join(wanted_models) or 'any model'}"
             )
-        specs[name] = EncoderSpec(name, encoder, conf, layers, plugin)
+        specs[name] = EncoderSpec(name, kind, encoder, conf, layers, plugin)
     return specs
 
 
@@ -163,27 +169,29 @@ class FeatureChunks:
                 yield [np.asarray(h5[layer][start:stop], dtype=np.float32) for layer in self.layers]
 
 
-def _encoder(name: str, plugin: str | None) -> Encoder:
-    if plugin:
-        load_plugin(plugin)
-    return get_encoder(name)
+def _encoder(conf: dict) -> Encoder:
+    """The registry entry of a stage conf's encoder ``type`` (its plugin loaded first)."""
+    if conf["plugin"]:
+        load_plugin(conf["plugin"])
+    return get_encoder(conf["type"])
 
 
-def fit_stage(
-    name: str,
-    conf: dict,
-    labels: list[str],
-    features: str | Path,
-    output: str | Path,
-    plugin: str | None = None,
-    chunk_size: int = 256,
-) -> dict[str, dict]:
-    """Fit encoder ``name`` (conf as resolved by :func:`encoder_specs`) on one traverse's
-    features, for every layer label; the workflow passes the pair's reference traverse only.
+def fit_encoder(conf: dict, inputs: dict, output: str | Path) -> dict[str, dict]:
+    """Rules ``fit_<encoder>``: fit an encoder on one traverse's features, for every layer label;
+    the workflow passes the pair's reference traverse only.
 
-    Takes the resolved conf rather than the config, so that a job imports no network code.
+    conf (from :meth:`vprscale.plan.Plan.encode`): ``encoder`` (the entry's name), ``type`` (its
+    registry name), ``conf`` (its merged conf), ``labels``, ``plugin``, ``chunk_size``; inputs:
+    ``features`` (and ``plugin``, tracked only). Takes the resolved conf rather than the config,
+    so that a job imports no network code.
     """
-    encoder = _encoder(name, plugin)
+    name, features, labels, chunk_size = (
+        conf["encoder"],
+        inputs["features"],
+        conf["labels"],
+        conf["chunk_size"],
+    )
+    encoder, conf = _encoder(conf), conf["conf"]
     if not encoder.fitted(conf):
         raise ValueError(f"encoder {name!r} with conf {conf} has nothing to fit")
     states, arrays = {}, {}
@@ -220,21 +228,23 @@ def load_state(path: str | Path, label: str) -> dict[str, np.ndarray]:
     return state
 
 
-def encode_stage(
-    name: str,
-    conf: dict,
-    labels: list[str],
-    features: str | Path,
-    output: str | Path,
-    state_file: str | Path | None = None,
-    plugin: str | None = None,
-    chunk_size: int = 256,
-) -> dict[str, tuple[int, ...]]:
-    """Encode one traverse's features with encoder ``name``: one ``(N, D)`` dataset per label,
-    streaming ``chunk_size`` images at a time."""
+def encode(conf: dict, inputs: dict, output: str | Path) -> dict[str, tuple[int, ...]]:
+    """Rules ``encode_<encoder>``: encode one traverse's features: one ``(N, D)`` dataset per
+    label, streaming ``chunk_size`` images at a time.
+
+    conf: as :func:`fit_encoder`'s; inputs: ``features``, and ``state`` (the fitted state on the
+    pair's reference) for a fitted encoder.
+    """
     import h5py
 
-    encoder = _encoder(name, plugin)
+    name, features, labels, chunk_size = (
+        conf["encoder"],
+        inputs["features"],
+        conf["labels"],
+        conf["chunk_size"],
+    )
+    state_file = inputs.get("state")
+    encoder, conf = _encoder(conf), conf["conf"]
     fitted = encoder.fitted(conf)
     if fitted and state_file is None:
         raise ValueError(f"encoder {name!r} is fitted: its state file is needed")

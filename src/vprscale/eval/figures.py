@@ -1,15 +1,22 @@
-"""Figures: precision-recall curves from evaluation records."""
+"""Figures: the precision-recall curves of a pair (rule ``pr_figure``) and the encoder comparison
+(drawn by :func:`vprscale.eval.tables.encoder_table`)."""
 
 from __future__ import annotations
 
 import json
-from pathlib import Path
 
 from vprscale.io import atomic_path
 
 
-def pr_figure(records: list[str | Path], output: str | Path) -> None:
-    """Plot the PR curves (recall over queries with a true match) of several methods on one pair."""
+def pr_figure(conf: dict, inputs: dict, output: str) -> None:
+    """Rule ``pr_figure``: the PR curves (recall over queries with a true match) of several
+    methods on one pair, with their ``auc`` in the legend.
+
+    Args:
+        conf: none (``{}``).
+        inputs: ``records``, the pair's evaluation records (``.json``), one curve each.
+        output: the figure (``.png``).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -17,7 +24,7 @@ def pr_figure(records: list[str | Path], output: str | Path) -> None:
 
     fig, ax = plt.subplots(figsize=(5, 4), dpi=120)
     title = ""
-    for path in records:
+    for path in inputs["records"]:
         with open(path) as fh:
             rec = json.load(fh)
         label = "/".join(

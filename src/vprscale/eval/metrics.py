@@ -1,5 +1,7 @@
-"""Evaluation of single-best-match visual place recognition: PR curves, two AUCs, Recall@K,
-and bootstrap confidence intervals.
+"""Metrics of single-best-match visual place recognition: PR curves, two AUCs and Recall@K.
+
+Their bootstrap confidence intervals are in :mod:`vprscale.eval.bootstrap`, and
+:func:`vprscale.eval.evaluate.evaluate_matches` computes all of them for one run.
 
 Axes
     Similarity matrices and ground truth are shaped ``(n_queries, n_references)``: row ``q`` is a
@@ -72,14 +74,6 @@ Recall@K
     matrix and for a top-K input alike; VPR_Tutorial's ``recallAtK`` takes the last K of an
     unstable ``argsort``, which orders ties arbitrarily.
 
-Confidence intervals
-    :func:`bootstrap_ci` gives percentile intervals of ``auc``, ``auc_vprbench`` and
-    ``recall_at_1`` from a bootstrap over queries: each resample draws ``n_queries`` queries with
-    replacement (a fixed seed), keeping each query's best match, score and correctness, and
-    recomputes the three metrics with the same definitions and conventions as the point
-    estimates (:func:`bootstrap_metrics`, vectorised over resamples as per-query
-    multiplicities). The references and the matching are not resampled.
-
 Inputs may be a full similarity matrix or a precomputed top-K retrieval (``TopK`` from
 :mod:`vprscale.match.similarity` or an ``(indices, scores)`` pair, e.g. from faiss); in the latter
 case
@@ -93,7 +87,7 @@ short to decide). Match files store float32 similarities and top-K scores
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -107,10 +101,7 @@ __all__ = [
     "auc",
     "auc_vprbench",
     "best_matches",
-    "bootstrap_ci",
-    "bootstrap_counts",
-    "bootstrap_metrics",
-    "evaluate",
+    "pr_area",
     "pr_curve",
     "recall_at_100_precision",
     "recall_at_k",
@@ -250,6 +241,19 @@ def _split_retrieval(similarity: Any) -> tuple[np.ndarray | None, np.ndarray | N
     return None, None, np.asarray(similarity)
 
 
+def ranked_retrieval(similarity: Any) -> np.ndarray | None:
+    """A top-K input's full ranking (score descending, index ascending, ``-1`` for padding and
+    ``-inf`` scores), for :func:`recall_at_k` to drop soft-not-hard references from; None for a
+    full matrix or an empty top-K."""
+    indices, scores, matrix = _split_retrieval(similarity)
+    if matrix is not None or indices.shape[1] == 0:
+        return None
+    indices = indices.astype(np.int64)
+    scores = scores.astype(np.float64)
+    invalid = (indices < 0) | np.isneginf(scores)
+    return _compact(indices, scores, invalid, indices.shape[1])[0]
+
+
 def best_matches(
     similarity: Any,
     gt: Any,
@@ -365,7 +369,8 @@ def best_matches(
 # --------------------------------------------------------------------------- curves and AUCs
 
 
-def _check_1d(arrays: Sequence[tuple[str, Any]], dtypes: Sequence[type]) -> list[np.ndarray]:
+def check_1d(arrays: Sequence[tuple[str, Any]], dtypes: Sequence[type]) -> list[np.ndarray]:
+    """The named arrays as 1-D arrays of ``dtypes``, all of one shape, the first without NaN."""
     out = [np.asarray(a, dtype=d) for (_, a), d in zip(arrays, dtypes, strict=True)]
     for (name, _), a in zip(arrays, out, strict=True):
         if a.ndim != 1:
@@ -399,7 +404,7 @@ def pr_curve(
         together). ``precision = TP / (TP + FP)``, ``recall = TP / has_match.sum()``; recall is
         0 everywhere when no query has a match.
     """
-    s, c, h = _check_1d(
+    s, c, h = check_1d(
         [("scores", scores), ("correct", correct), ("has_match", has_match)],
         [np.float64, bool, bool],
     )
@@ -421,7 +426,8 @@ def pr_curve(
     return precision, recall, thresholds
 
 
-def _trapezoid(precision: np.ndarray, recall: np.ndarray) -> float:
+def pr_area(precision: np.ndarray, recall: np.ndarray) -> float:
+    """Area under the points of :func:`pr_curve` by the trapezoid rule over recall."""
     return float(np.trapezoid(precision, recall))
 
 
@@ -437,7 +443,7 @@ def auc(scores: Any, correct: Any, has_match: Any) -> float:
     query-reference pair and gives another number).
     """
     precision, recall, _ = pr_curve(scores, correct, has_match)
-    return _trapezoid(precision, recall)
+    return pr_area(precision, recall)
 
 
 def auc_vprbench(scores: Any, correct: Any) -> float:
@@ -450,7 +456,7 @@ def auc_vprbench(scores: Any, correct: Any) -> float:
     (sklearn would warn and return a meaningless area); every best match correct -> sklearn's
     value, 1.0 (precision is 1 at every threshold).
     """
-    s, c = _check_1d([("scores", scores), ("correct", correct)], [np.float64, bool])
+    s, c = check_1d([("scores", scores), ("correct", correct)], [np.float64, bool])
     cand = ~np.isneginf(s)
     s, c = s[cand], c[cand]
     if s.size == 0 or not c.any():
@@ -582,236 +588,3 @@ def recall_at_k(
                 )
         out[k] = float(found[has].mean())
     return out
-
-
-# --------------------------------------------------------------------------- bootstrap
-
-BOOTSTRAP_METRICS = ("auc", "auc_vprbench", "recall_at_1")
-_BOOTSTRAP_BLOCK = 64  # resamples drawn and evaluated at a time (fixed: part of what a seed gives)
-
-
-def bootstrap_metrics(
-    scores: Any, correct: Any, has_match: Any, counts: Any
-) -> dict[str, np.ndarray]:
-    """``auc``, ``auc_vprbench`` and ``recall_at_1`` of resamples of the queries.
-
-    Each resample is a row of per-query multiplicities (how often the query was drawn), so a
-    resample's PR curve is the weighted version of :func:`pr_curve` over one shared sort of the
-    queries by score: the cumulative TP and accepted counts are weighted cumulative sums, read at
-    the last position of each run of equal scores (tied queries are accepted together). All-ones
-    multiplicities give exactly :func:`auc`, :func:`auc_vprbench` and Recall@1 of the queries.
-
-    Args:
-        scores, correct, has_match: ``(Q,)`` as in :func:`pr_curve` (e.g. from
-            :func:`best_matches`; ``-inf`` = no candidate).
-        counts: ``(B, Q)`` (or ``(Q,)``) non-negative multiplicities, one row per resample.
-
-    Returns:
-        ``{name: (B,) float64}`` for the names of ``BOOTSTRAP_METRICS``. The point estimates'
-        conventions hold per resample: ``auc`` and ``recall_at_1`` are 0.0 when no drawn query
-        has a true match, ``auc_vprbench`` is 0.0 when no drawn best match is correct (or none is
-        a candidate); thresholds at which no drawn query is accepted add nothing to an area.
-    """
-    s, c, h = _check_1d(
-        [("scores", scores), ("correct", correct), ("has_match", has_match)],
-        [np.float64, bool, bool],
-    )
-    if (c & ~h).any():
-        raise ValueError("a query marked correct must also be marked has_match")
-    w = np.asarray(counts, dtype=np.float64)
-    if w.ndim == 1:
-        w = w[None, :]
-    if w.ndim != 2 or w.shape[1] != s.size:
-        raise ValueError(f"counts must be (n_resamples, {s.size}); got shape {w.shape}")
-    if not np.isfinite(w).all() or (w < 0).any():
-        raise ValueError("counts must be finite and non-negative")
-    n_b = w.shape[0]
-    n_pos = w @ h.astype(np.float64)
-    n_correct = w @ c.astype(np.float64)
-    out = {
-        "recall_at_1": np.divide(n_correct, n_pos, out=np.zeros(n_b), where=n_pos > 0),
-        "auc": np.zeros(n_b),
-        "auc_vprbench": np.zeros(n_b),
-    }
-    cand = np.flatnonzero(~np.isneginf(s))
-    if cand.size == 0 or n_b == 0:
-        return out
-    # sklearn's order (a stable ascending sort, reversed): the sums at the ends of runs of equal
-    # scores do not depend on the order within a run, so pr_curve's curve is read off it as well
-    order = cand[np.argsort(s[cand], kind="mergesort")[::-1]]
-    s_sorted = s[order]
-    wc = w[:, order]
-    accepted = np.cumsum(wc, axis=1)
-    tp = np.cumsum(wc * c[order], axis=1)
-    # np.trapezoid sums each row pairwise like the 1-D point estimates only on C-ordered rows
-    # (fancy indexing along axis 1 gives Fortran order), hence the curves are built in C arrays
-
-    # auc: pr_curve's points, recall over the drawn queries with a true match
-    ends = np.flatnonzero(np.append(s_sorted[1:] != s_sorted[:-1], True))
-    tp_e, acc_e = tp[:, ends], accepted[:, ends]
-    precision = np.ones((n_b, ends.size + 1))
-    recall = np.zeros((n_b, ends.size + 1))
-    np.divide(tp_e, acc_e, out=precision[:, 1:], where=acc_e > 0)
-    np.divide(tp_e, n_pos[:, None], out=recall[:, 1:], where=n_pos[:, None] > 0)
-    out["auc"] = np.trapezoid(precision, recall, axis=1)
-
-    # auc_vprbench: _sklearn_precision_recall_curve's points, reversed, then (recall 0,
-    # precision 1). Its runs end where np.diff is nonzero, and inf - inf is NaN: tied +inf
-    # scores end a run at every position there, so they do here
-    later = s_sorted[1:]
-    ends = np.r_[np.flatnonzero((later != s_sorted[:-1]) | np.isposinf(later)), later.size]
-    tps, ps = tp[:, ends[::-1]], accepted[:, ends[::-1]]
-    total = tps[:, :1]
-    precision = np.ones((n_b, ends.size + 1))
-    recall = np.zeros((n_b, ends.size + 1))
-    np.divide(tps, ps, out=precision[:, :-1], where=ps > 0)
-    np.divide(tps, total, out=recall[:, :-1], where=total > 0)
-    area = -np.trapezoid(precision, recall, axis=1)
-    out["auc_vprbench"] = np.where(total[:, 0] > 0, area, 0.0)
-    return out
-
-
-def bootstrap_counts(n_queries: int, n_resamples: int, seed: int = 0) -> Iterator[np.ndarray]:
-    """Multiplicities of ``n_resamples`` resamples of ``n_queries`` queries with replacement.
-
-    Yields ``(b, n_queries)`` int64 blocks (``b <= 64``), each row summing to ``n_queries``;
-    deterministic for a seed (``np.random.default_rng(seed)``).
-    """
-    rng = np.random.default_rng(seed)
-    for start in range(0, n_resamples, _BOOTSTRAP_BLOCK):
-        b = min(_BOOTSTRAP_BLOCK, n_resamples - start)
-        if n_queries == 0:
-            yield np.zeros((b, 0), dtype=np.int64)
-            continue
-        draws = rng.integers(0, n_queries, size=(b, n_queries))
-        draws += n_queries * np.arange(b)[:, None]
-        yield np.bincount(draws.ravel(), minlength=b * n_queries).reshape(b, n_queries)
-
-
-def bootstrap_ci(
-    scores: Any,
-    correct: Any,
-    has_match: Any,
-    n_resamples: int = 1000,
-    seed: int = 0,
-    level: float = 0.95,
-) -> dict[str, tuple[float, float]]:
-    """Percentile bootstrap intervals over queries of ``auc``, ``auc_vprbench``, ``recall_at_1``.
-
-    Draws ``n_resamples`` resamples of the queries with replacement (:func:`bootstrap_counts`),
-    evaluates each with :func:`bootstrap_metrics` and returns, per metric, the
-    ``(1 - level) / 2`` and ``(1 + level) / 2`` quantiles of the resampled values (numpy's
-    linear interpolation). Arguments as in :func:`pr_curve`.
-
-    Returns:
-        ``{name: (low, high)}`` for the names of ``BOOTSTRAP_METRICS``.
-    """
-    if n_resamples < 1:
-        raise ValueError(f"n_resamples must be >= 1, got {n_resamples}")
-    if not 0.0 < level < 1.0:
-        raise ValueError(f"level must lie in (0, 1), got {level}")
-    s = np.asarray(scores, dtype=np.float64)
-    if s.ndim != 1:
-        raise ValueError(f"scores must be a 1-D (n_queries,) array; got shape {s.shape}")
-    values: dict[str, list[np.ndarray]] = {m: [] for m in BOOTSTRAP_METRICS}
-    for counts in bootstrap_counts(s.size, n_resamples, seed):
-        for name, v in bootstrap_metrics(s, correct, has_match, counts).items():
-            values[name].append(v)
-    q = [(1.0 - level) / 2.0, (1.0 + level) / 2.0]
-    out = {}
-    for name in BOOTSTRAP_METRICS:
-        low, high = np.quantile(np.concatenate(values[name]), q)
-        out[name] = (float(low), float(high))
-    return out
-
-
-def ci_columns(name: str) -> tuple[str, str]:
-    """The names of a metric's interval bounds in results and tables: ``<name>_ci_low/high``."""
-    return f"{name}_ci_low", f"{name}_ci_high"
-
-
-# --------------------------------------------------------------------------- everything
-
-
-def _ranked_retrieval(similarity: Any) -> np.ndarray | None:
-    """A top-K input's full ranking (score descending, index ascending, ``-1`` for padding and
-    ``-inf`` scores), for :func:`recall_at_k` to drop soft-not-hard references from; None for a
-    full matrix or an empty top-K."""
-    indices, scores, matrix = _split_retrieval(similarity)
-    if matrix is not None or indices.shape[1] == 0:
-        return None
-    indices = indices.astype(np.int64)
-    scores = scores.astype(np.float64)
-    invalid = (indices < 0) | np.isneginf(scores)
-    return _compact(indices, scores, invalid, indices.shape[1])[0]
-
-
-def evaluate(
-    similarity: Any,
-    gt: Any,
-    soft: Any = None,
-    confidence: Any = None,
-    ks: Iterable[int] = DEFAULT_KS,
-    bootstrap: int = 0,
-    bootstrap_seed: int = 0,
-    ci: float = 0.95,
-) -> dict[str, Any]:
-    """All metrics of one run, from a full similarity matrix or a top-K retrieval.
-
-    Arguments as in :func:`best_matches` (in a full matrix ``-inf`` = not a candidate);
-    ``ks`` are the Recall@K cut-offs (a top-K input needs ``K >= max(ks)`` unless it covers all
-    references, and with ``soft`` enough places left once the ignored references are dropped:
-    see :func:`recall_at_k`). ``bootstrap`` resamples of the queries (0 = none) with seed
-    ``bootstrap_seed`` give ``ci``-level intervals (:func:`bootstrap_ci`).
-
-    Returns:
-        A dict with the floats ``auc`` (:func:`auc`), ``auc_vprbench``, ``recall_at_<k>`` for each
-        ``k`` in ``ks`` (by default ``recall_at_1``, ``recall_at_5``, ``recall_at_10``),
-        ``recall_at_100p``; the interval bounds ``auc_ci_low``, ``auc_ci_high``,
-        ``auc_vprbench_ci_low``, ``auc_vprbench_ci_high``, ``recall_at_1_ci_low``,
-        ``recall_at_1_ci_high`` (None when ``bootstrap`` is 0) and the settings
-        ``bootstrap_resamples``, ``bootstrap_seed``, ``ci_level``; the ints ``n_queries``,
-        ``n_queries_with_match``; and the curve arrays ``precision``, ``recall``, ``thresholds``
-        of :func:`pr_curve` for plotting.
-    """
-    ks = [int(k) for k in ks]
-    if not ks:
-        raise ValueError("ks must name at least one cut-off")
-    if bootstrap < 0:
-        raise ValueError(f"bootstrap must be >= 0 resamples, got {bootstrap}")
-    bm = best_matches(similarity, gt, soft=soft, confidence=confidence, k=max(max(ks), 1))
-    precision, recall, thresholds = pr_curve(bm.score, bm.correct, bm.has_match)
-    ranking = _ranked_retrieval(similarity) if soft is not None else None
-    if ranking is None:
-        # bm.ranked lists every candidate's place: soft-not-hard references are already out
-        recalls = recall_at_k(bm.ranked, gt, ks)
-    else:
-        # a top-K list: drop the soft-not-hard references here, where recall_at_k can tell
-        # whether the list is long enough for each cut-off
-        recalls = recall_at_k(ranking, gt, ks, soft=soft)
-    result: dict[str, Any] = {
-        "auc": _trapezoid(precision, recall),
-        "auc_vprbench": auc_vprbench(bm.score, bm.correct),
-    }
-    for k in ks:
-        result[f"recall_at_{k}"] = recalls[k]
-    result["recall_at_100p"] = float(recall[precision == 1.0].max())
-    intervals = (
-        bootstrap_ci(bm.score, bm.correct, bm.has_match, bootstrap, bootstrap_seed, ci)
-        if bootstrap
-        else {}
-    )
-    for name in BOOTSTRAP_METRICS:
-        low, high = intervals.get(name, (None, None))
-        result.update(zip(ci_columns(name), (low, high), strict=True))
-    result.update(
-        bootstrap_resamples=int(bootstrap),
-        bootstrap_seed=int(bootstrap_seed),
-        ci_level=float(ci),
-        n_queries=bm.n_queries,
-        n_queries_with_match=int(bm.has_match.sum()),
-        precision=precision,
-        recall=recall,
-        thresholds=thresholds,
-    )
-    return result

@@ -2,12 +2,14 @@
 
 Two steps, so that runs of different configs add up rather than overwrite each other:
 
-1. :func:`dataset_table_stage` writes ``results/tables/{dataset}.csv`` (and the same rows as
-   ``{dataset}.md`` and ``{dataset}.html``) from that dataset's evaluation records
-   (``results/evaluation/{dataset}/{reference}/{query}/{method}.json``).
-2. :func:`merge_tables` merges dataset tables into ``results/tables/auc.csv``. The workflow passes
-   every dataset table in ``results/tables/``: the current config's, and those that runs of other
-   configs left there.
+1. :func:`dataset_table` (rule ``dataset_table``) writes ``results/tables/{dataset}.csv`` (and
+   the same rows as ``{dataset}.md`` and ``{dataset}.html``) from that dataset's evaluation
+   records (``results/evaluation/{dataset}/{reference}/{query}/{method}.json``).
+2. :func:`auc_table` (rule ``auc_table``) merges dataset tables into ``results/tables/auc.csv``
+   (:func:`merge_tables`). The workflow passes every dataset table in ``results/tables/``: the
+   current config's, and those that runs of other configs left there.
+
+:func:`encoder_table` (rule ``encoder_table``) compares the encoders of one dataset table.
 
 Each table has one row per key (dataset, reference, query, method, network, layer, encoder,
 weights); ``network``/``layer``/``encoder``/``weights`` are empty for methods without a network.
@@ -36,6 +38,7 @@ import re
 from collections.abc import Iterable
 from pathlib import Path
 
+from vprscale.eval.figures import encoder_figure
 from vprscale.io import atomic_path, save_text
 from vprscale.log import logger
 
@@ -158,21 +161,21 @@ def dataset_rows(records: list[str | Path], dataset: str, recall_ks: Iterable[in
     return rows
 
 
-def dataset_table_stage(
-    records: list[str | Path],
-    dataset: str,
-    recall_ks: Iterable[int],
-    table: str | Path,
-    markdown: str | Path,
-    html_page: str | Path,
-) -> list[dict]:
-    """Write one dataset's table as CSV, Markdown and HTML from its evaluation records."""
-    recall_ks = list(recall_ks)
-    rows = dataset_rows(records, dataset, recall_ks)
-    _write_csv(table, table_columns(recall_ks), rows)
-    save_text(markdown, markdown_table(dataset, rows, recall_ks))
-    save_text(html_page, html_table(dataset, rows, recall_ks))
-    logger.info("wrote %d rows of %s to %s (and .md, .html)", len(rows), dataset, table)
+def dataset_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
+    """Rule ``dataset_table``: one dataset's table as CSV, Markdown and HTML from its records.
+
+    Args:
+        conf: ``dataset``, the dataset's name; ``recall_ks``, the config's
+            ``evaluation.recall_ks`` (the table's ``recall_at_<K>`` columns, and 1).
+        inputs: ``records``, the dataset's evaluation records (``.json``).
+        output: ``table`` (``.csv``), ``markdown`` (``.md``) and ``html`` (``.html``).
+    """
+    dataset, recall_ks = conf["dataset"], list(conf["recall_ks"])
+    rows = dataset_rows(list(inputs["records"]), dataset, recall_ks)
+    _write_csv(output["table"], table_columns(recall_ks), rows)
+    save_text(output["markdown"], markdown_table(dataset, rows, recall_ks))
+    save_text(output["html"], html_table(dataset, rows, recall_ks))
+    logger.info("wrote %d rows of %s to %s (and .md, .html)", len(rows), dataset, output["table"])
     return rows
 
 
@@ -227,6 +230,17 @@ def merge_tables(tables: list[str | Path], output: str | Path) -> list[dict]:
     _write_csv(output, merged_columns, rows)
     logger.info("merged %d rows of %d table(s) into %s", len(rows), len(tables), output)
     return rows
+
+
+def auc_table(conf: dict, inputs: dict, output: str) -> list[dict]:
+    """Rule ``auc_table``: :func:`merge_tables` of the dataset tables into ``auc.csv``.
+
+    Args:
+        conf: none (``{}``).
+        inputs: ``tables``, the dataset tables (``results/tables/{dataset}.csv``).
+        output: the merged table (``results/tables/auc.csv``).
+    """
+    return merge_tables(list(inputs["tables"]), output)
 
 
 # ---- Markdown and HTML renderings of one dataset's table ---------------------------------------
@@ -393,22 +407,22 @@ def _number(value):
         return value
 
 
-def encoder_table_stage(
-    table: str | Path,
-    dataset: str,
-    csv_out: str | Path,
-    markdown: str | Path,
-    figure: str | Path,
-    order: list[str] | None = None,
-) -> list[dict]:
-    """The encoder comparison of one dataset table: CSV, Markdown, and a bar figure."""
-    from vprscale.eval.figures import encoder_figure
+def encoder_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
+    """Rule ``encoder_table``: the encoder comparison of one dataset table (CSV, Markdown and a
+    bar figure, :func:`vprscale.eval.figures.encoder_figure`).
 
-    _, rows = read_table(table)
-    encoders, out = encoder_comparison(rows, order=order)
+    Args:
+        conf: ``dataset``, the dataset's name; ``order``, the config's encoder names (shown
+            first, in this order, after ``none``).
+        inputs: ``table``, the dataset's table (``results/tables/{dataset}.csv``).
+        output: ``table`` (``.csv``), ``markdown`` (``.md``) and ``figure`` (``.png``).
+    """
+    dataset = conf["dataset"]
+    _, rows = read_table(inputs["table"])
+    encoders, out = encoder_comparison(rows, order=conf["order"])
     columns = [*ENCODER_COLUMNS, *encoders]
     bounds = [f"{e}_ci_{end}" for e in encoders for end in ("low", "high")]
-    _write_csv(csv_out, columns + bounds, out)
+    _write_csv(output["table"], columns + bounds, out)
 
     lines = [
         f"# {dataset}: encoders on the last conv layer (auc)",
@@ -422,7 +436,7 @@ def encoder_table_stage(
         "|" + "|".join(["---"] * (len(columns) - 1)) + "|",
     ]
     lines += ["| " + " | ".join(_cell(r, c, encoders) for c in columns[1:]) + " |" for r in out]
-    save_text(markdown, "\n".join(lines) + "\n")
-    encoder_figure(dataset, encoders, out, figure)
+    save_text(output["markdown"], "\n".join(lines) + "\n")
+    encoder_figure(dataset, encoders, out, output["figure"])
     logger.info("encoder comparison of %s: %d rows, encoders %s", dataset, len(out), encoders)
     return out

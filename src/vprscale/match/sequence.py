@@ -46,17 +46,16 @@ def sequence_conf(config: dict) -> dict:
     return {k: conf[k] for k in (*SEARCH_KEYS, "chunk_size")}
 
 
-def sequence_stage(
-    config: dict, match_file: str | Path, output: str | Path, threads: int = 1
-) -> Matches:
-    """Sequence-match one match file (a full similarity matrix); write the ``+seq`` match file."""
+def match_sequence(conf: dict, inputs: dict, output: str | Path, threads: int = 1) -> Matches:
+    """Rule ``match_sequence``: sequence-match one match file (a full similarity matrix); write
+    the ``+seq`` match file. conf: :func:`sequence_conf`; inputs: ``matches``."""
+    match_file = inputs["matches"]
     matches = load_matches(match_file)
     if matches.similarity is None:
         raise ValueError(
             f"{match_file}: sequence matching needs the full similarity matrix, but this match "
             "file holds top-K results only (matching.mode: topk); use matching.mode: full"
         )
-    conf = sequence_conf(config)
     S = matches.similarity.astype(np.float32, copy=False)
     if not np.isfinite(S).all():
         raise ValueError(f"{match_file}: the similarity matrix has non-finite values")

@@ -9,17 +9,15 @@ if its point cloud fills enough of the image (the *filling rate*). The instances
 the same IFS with one parameter (``a`` .. ``f``, the same one in every map) scaled by a factor
 near 1 (FractalDB's "weight" variation), one of the four flips, and 3x3 random-patch points.
 
-The store is written in the layout the webcam curation stage writes (``images/<class>/...``,
-``manifest.csv``, ``store.json`` last), so the training code reads both alike.
+The store is a curated store (:mod:`vprscale.deep.store`, written by its
+:func:`~vprscale.deep.store.write_store`, ``store.json`` last), so training reads it as it reads a
+curated webcam archive. :func:`generate_fractals` is the rule's entry point.
 """
 
 from __future__ import annotations
 
 import colorsys
-import csv
-import io
 import os
-import shutil
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -29,8 +27,9 @@ from typing import Any
 import cv2
 import numpy as np
 
+from vprscale.deep.store import IMAGES_DIR, STORE_KIND, StoreItem, clear_store, write_store
 from vprscale.defaults import as_float, as_int, merge_defaults
-from vprscale.io import atomic_path, encode_jpeg, save_json, save_text
+from vprscale.io import atomic_path, encode_jpeg, save_json
 from vprscale.log import logger
 
 DEFAULT_FRACTAL_CONF: dict[str, Any] = {
@@ -50,9 +49,7 @@ DEFAULT_FRACTAL_CONF: dict[str, Any] = {
 }
 COLOURS = ("grey", "random")
 PARAMETER_NAMES = "abcdef"
-MANIFEST_COLUMNS = ("image", "camera", "class_index", "split", "source", "timestamp")
-CLASSES_COLUMNS = ("class_index", "camera", "n_train", "n_val")
-STORE_FILES = ("store.json", "manifest.csv", "classes.csv", "ifs.json")
+IFS_FILE = "ifs.json"
 FILL_POINTS = 20_000
 MAX_CANDIDATES = 5000
 MAX_INSTANCE_TRIES = 4
@@ -89,7 +86,7 @@ class IFS:
         )
 
 
-def resolve_fractal_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
+def merge_fractal_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     """Merge ``conf`` over :data:`DEFAULT_FRACTAL_CONF` and validate it.
 
     Raises ``ValueError`` naming any unknown key or the key of a bad value.
@@ -363,24 +360,8 @@ def render_instance(
     return image, record
 
 
-def _csv_text(columns: tuple[str, ...], rows: list[dict[str, Any]]) -> str:
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=columns, lineterminator="\n")
-    writer.writeheader()
-    writer.writerows(rows)
-    return buffer.getvalue()
-
-
-def _clear_store(out_dir: Path) -> None:
-    """Remove what an earlier run wrote: ``store.json`` first, then the tables and ``images/``."""
-    for name in STORE_FILES:
-        (out_dir / name).unlink(missing_ok=True)
-    if (out_dir / "images").is_dir():
-        shutil.rmtree(out_dir / "images")
-
-
 def generate_fractal_store(
-    conf: dict[str, Any] | None, out_dir: str | Path, num_workers: int | None = None
+    conf: dict[str, Any], out_dir: str | Path, num_workers: int | None = None
 ) -> dict[str, Any]:
     """Generate a FractalDB-style curated store under ``out_dir``; return its ``store.json``.
 
@@ -395,12 +376,12 @@ def generate_fractal_store(
     ``n_points / size**2``: the default, 100,000 points drawn at 512 x 512 and averaged down
     to 256, is FractalDB's 100,000 points on 512 x 512 (its training crops 224 of them).
 
-    Configuration (merged over :data:`DEFAULT_FRACTAL_CONF`): ``seed``, ``n_classes``,
-    ``images_per_class`` (train), ``val_per_class``, ``size`` (side in pixels), ``n_points``,
-    ``n_maps`` ``[min, max]``, ``min_fill``, ``fill_grid``, ``weight_range`` ``[low, high]``,
-    ``flip``, ``colour`` (``grey`` | ``random``), ``jpeg_quality``. ``num_workers`` (threads
-    rendering and encoding; default: the CPU count) is a runtime setting: any value gives the
-    same bytes.
+    ``conf``, merged over :data:`DEFAULT_FRACTAL_CONF` by :func:`merge_fractal_conf`: ``seed``,
+    ``n_classes``, ``images_per_class`` (train), ``val_per_class``, ``size`` (side in pixels),
+    ``n_points``, ``n_maps`` ``[min, max]``, ``min_fill``, ``fill_grid``, ``weight_range``
+    ``[low, high]``, ``flip``, ``colour`` (``grey`` | ``random``), ``jpeg_quality``.
+    ``num_workers`` (threads rendering and encoding; default: the CPU count) is a runtime
+    setting: any value gives the same bytes.
 
     An earlier store in ``out_dir`` (``store.json`` first, the tables, ``images/``) is removed
     before anything is written. Layout (the curated-store format)::
@@ -416,16 +397,14 @@ def generate_fractal_store(
         store.json                   written last: kind "curated", source "fractal", size,
                                      n_classes, n_train, n_val and the resolved conf
     """
-    conf = resolve_fractal_conf(conf)
     out_dir = Path(out_dir)
     workers = max(1, num_workers if num_workers is not None else (os.cpu_count() or 1))
     logger.info("fractal store -> %s with config %s (%d worker threads)", out_dir, conf, workers)
     start = time.perf_counter()
-    _clear_store(out_dir)
+    clear_store(out_dir, also=(IFS_FILE,))
     n_train, n_val = conf["images_per_class"], conf["val_per_class"]
     per_class = n_train + n_val
-    rows: list[dict[str, Any]] = []
-    class_rows: list[dict[str, Any]] = []
+    items: list[StoreItem] = []
     classes: list[dict[str, Any]] = []
 
     pool = ThreadPoolExecutor(max_workers=workers)
@@ -441,7 +420,7 @@ def generate_fractal_store(
 
             def write(i: int, fractal=fractal, k=k, name=name) -> dict[str, Any]:
                 image, record = render_instance(conf, fractal, k, i)
-                with atomic_path(out_dir / "images" / name / f"{i:04d}.jpg") as tmp:
+                with atomic_path(out_dir / IMAGES_DIR / name / f"{i:04d}.jpg") as tmp:
                     tmp.write_bytes(encode_jpeg(image, conf["jpeg_quality"]))
                 return record
 
@@ -449,19 +428,8 @@ def generate_fractal_store(
             for i, record in enumerate(instances):
                 split = "train" if i < n_train else "val"
                 record.update(index=i, split=split)
-                rows.append(
-                    {
-                        "image": f"images/{name}/{i:04d}.jpg",
-                        "camera": name,
-                        "class_index": k,
-                        "split": split,
-                        "source": f"ifs:{name}:{i:04d}",
-                        "timestamp": "",
-                    }
-                )
-            class_rows.append(
-                {"class_index": k, "camera": name, "n_train": n_train, "n_val": n_val}
-            )
+                image = f"{IMAGES_DIR}/{name}/{i:04d}.jpg"
+                items.append(StoreItem(image, name, k, split, f"ifs:{name}:{i:04d}", ""))
             classes.append(
                 {
                     "class_index": k,
@@ -486,10 +454,8 @@ def generate_fractal_store(
     finally:
         pool.shutdown(wait=True, cancel_futures=True)
 
-    save_text(out_dir / "manifest.csv", _csv_text(MANIFEST_COLUMNS, rows))
-    save_text(out_dir / "classes.csv", _csv_text(CLASSES_COLUMNS, class_rows))
     save_json(
-        out_dir / "ifs.json",
+        out_dir / IFS_FILE,
         {
             "map": "(x, y) -> (a x + b y + e, c x + d y + f); maps rows are [a, b, c, d, e, f]",
             "fill_grid": conf["fill_grid"],
@@ -498,7 +464,7 @@ def generate_fractal_store(
         },
     )
     store = {
-        "kind": "curated",
+        "kind": STORE_KIND,
         "source": "fractal",
         "size": conf["size"],
         "n_classes": conf["n_classes"],
@@ -506,7 +472,7 @@ def generate_fractal_store(
         "n_val": n_val * conf["n_classes"],
         "conf": conf,
     }
-    save_json(out_dir / "store.json", store)
+    write_store(out_dir, items, store)  # manifest.csv, classes.csv, then store.json last
     logger.info(
         "fractal store: %d classes, %d train + %d val images (%.1f s)",
         conf["n_classes"],
@@ -515,3 +481,15 @@ def generate_fractal_store(
         time.perf_counter() - start,
     )
     return store
+
+
+def generate_fractals(
+    conf: dict[str, Any], inputs: dict, output: str, threads: int = 1
+) -> dict[str, Any]:
+    """Rule ``generate_fractals``: the fractal store that ``output`` names.
+
+    ``conf``: the store's ``fractals.<f>.generate`` merged by :func:`merge_fractal_conf` (every
+    key of :data:`DEFAULT_FRACTAL_CONF`). ``inputs``: none. ``output``:
+    ``resources/fractals/<f>/store.json``; the store is its folder. ``threads`` rendering threads.
+    """
+    return generate_fractal_store(conf, Path(output).parent, num_workers=threads)

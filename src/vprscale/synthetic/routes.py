@@ -12,7 +12,9 @@ import numpy as np
 from vprscale.defaults import as_float, as_int, merge_defaults
 from vprscale.io import atomic_path, clear_generated, save_json, write_image
 from vprscale.log import logger
-from vprscale.synthetic.world import Camera, Renderer, Variation, World, get_condition
+from vprscale.synthetic.conditions import get_condition
+from vprscale.synthetic.render import Camera, Renderer
+from vprscale.synthetic.world import Variation, World
 
 DEFAULT_ROUTE_CONF: dict[str, Any] = {
     "seed": 0,
@@ -85,7 +87,7 @@ def stable_key(name: str) -> int:
     return zlib.crc32(name.encode("utf-8"))
 
 
-def generate_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> dict[str, Any]:
+def render_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> dict[str, Any]:
     """Render a synthetic route benchmark; return its manifest (also written to disk).
 
     A camera 1.6 m above the road drives along a procedural street (city blocks, houses, parks,
@@ -179,3 +181,10 @@ def generate_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -
     }
     save_json(out_dir / "manifest.json", manifest)
     return manifest
+
+
+def generate_route_benchmark(conf: dict, inputs: dict, output: str | Path) -> dict[str, Any]:
+    """Rule ``generate_route_benchmark``: :func:`render_route_benchmark` of the dataset's
+    ``generate`` conf (merged over :data:`DEFAULT_ROUTE_CONF` there) into the folder of
+    ``output`` (its ``manifest.json``, written last)."""
+    return render_route_benchmark(conf, Path(output).parent)

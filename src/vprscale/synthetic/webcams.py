@@ -16,7 +16,9 @@ import numpy as np
 from vprscale.defaults import as_float, as_int, merge_defaults
 from vprscale.io import atomic_path, clear_generated, encode_jpeg, save_json
 from vprscale.log import logger
-from vprscale.synthetic.world import Camera, Renderer, Variation, World, get_condition
+from vprscale.synthetic.conditions import get_condition
+from vprscale.synthetic.render import Camera, Renderer
+from vprscale.synthetic.world import Variation, World
 
 DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "seed": 0,
@@ -250,3 +252,9 @@ def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:
         cam_rng.uniform(20.0, 80.0)
         seeds.append(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)))
     return seeds
+
+
+def generate_webcams(conf: dict, inputs: dict, output: str | Path) -> dict[str, Any]:
+    """Rule ``generate_webcams``: :func:`generate_webcam_archive` of the archive's ``generate``
+    conf into the folder of ``output`` (its ``manifest.json``, written last)."""
+    return generate_webcam_archive(conf, Path(output).parent)

@@ -1,0 +1,107 @@
+"""The training conf: :data:`DEFAULT_TRAIN_CONF` (the paper's recipe), :func:`merge_conf`, and the
+keys a resumed run must share with its checkpoint (:data:`RESULT_KEYS`)."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import torch
+
+from vprscale.defaults import as_float, as_int, merge_defaults
+
+DEFAULT_TRAIN_CONF: dict[str, Any] = {
+    # Seed of the data order, the augmentations and the RNGs (dropout); python, numpy and torch
+    # are seeded with seed + rank at the start. Build the model after seed_everything(seed) for
+    # initial weights that the seed determines too.
+    "seed": 0,
+    # Total SGD iterations (the paper: 120k).
+    "iterations": 120_000,
+    # Global batch size over all ranks (the paper: 50); split across DDP ranks.
+    "batch_size": 50,
+    # Base learning rate (the paper: 0.01).
+    "lr": 0.01,
+    # Iterations between lr divisions by 1/gamma (the paper: every 60k).
+    "lr_step": 60_000,
+    # Factor applied to the lr every lr_step iterations (the paper: 0.1).
+    "gamma": 0.1,
+    # SGD momentum (the paper: 0.9).
+    "momentum": 0.9,
+    # L2 weight decay (the paper: 0.005).
+    "weight_decay": 0.005,
+    # Multiplier of the lr for biases (1-d parameters): Caffe CaffeNet's lr_mult 2.
+    "bias_lr_mult": 2.0,
+    # Multiplier of the weight decay for biases: Caffe CaffeNet's decay_mult 0.
+    "bias_decay_mult": 0.0,
+    # Iterations between validation passes and history rows; one "epoch" is this many iterations.
+    "val_every": 2000,
+    # Iterations between checkpoints (a checkpoint is also written at the end).
+    "checkpoint_every": 2000,
+    # Mixed precision (CUDA only; ignored with a warning on CPU).
+    "amp": False,
+    # Autocast dtype when amp is on: "bfloat16" (no loss scaling) or "float16" (GradScaler).
+    "amp_dtype": "bfloat16",
+    # Model and batches in channels-last memory format (faster convolutions on tensor cores).
+    "channels_last": False,
+    # CUDA only: cudnn.deterministic and no cudnn.benchmark (reproducible); false = autotuned.
+    "deterministic": True,
+}
+
+# Keys a resumed run must share with its checkpoint (they change the weights or the history).
+RESULT_KEYS = (
+    "seed",
+    "batch_size",
+    "lr",
+    "lr_step",
+    "gamma",
+    "momentum",
+    "weight_decay",
+    "bias_lr_mult",
+    "bias_decay_mult",
+    "val_every",
+    "amp",
+    "amp_dtype",
+)
+
+AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+def merge_conf(conf: Mapping[str, Any] | None = None) -> dict:
+    """``DEFAULT_TRAIN_CONF`` with ``conf`` over it, validated (``ValueError`` naming the key)."""
+    c = merge_defaults(DEFAULT_TRAIN_CONF, conf, "train")
+    for key, minimum in (
+        ("seed", 0),
+        ("iterations", 1),
+        ("batch_size", 1),
+        ("lr_step", 1),
+        ("val_every", 1),
+        ("checkpoint_every", 1),
+    ):
+        c[key] = as_int(c[key], f"train.{key}", minimum)
+    for key in ("lr", "gamma", "momentum", "weight_decay", "bias_lr_mult", "bias_decay_mult"):
+        c[key] = as_float(c[key], f"train.{key}")
+        if not math.isfinite(c[key]):
+            raise ValueError(f"train.{key} must be finite, got {c[key]!r}")
+    if c["lr"] <= 0:
+        raise ValueError(f"train.lr must be positive, got {c['lr']!r}")
+    if c["gamma"] <= 0:
+        raise ValueError(f"train.gamma must be positive, got {c['gamma']!r}")
+    if not 0 <= c["momentum"] < 1:
+        raise ValueError(f"train.momentum must be in [0, 1), got {c['momentum']!r}")
+    for key in ("weight_decay", "bias_lr_mult", "bias_decay_mult"):
+        if c[key] < 0:
+            raise ValueError(f"train.{key} must be at least 0, got {c[key]!r}")
+    for key in ("amp", "channels_last", "deterministic"):
+        if not isinstance(c[key], bool):
+            raise ValueError(f"train.{key} must be true or false, got {c[key]!r}")
+    if c["amp_dtype"] not in AMP_DTYPES:
+        raise ValueError(
+            f"train.amp_dtype must be one of {', '.join(AMP_DTYPES)}, got {c['amp_dtype']!r}"
+        )
+    return c
+
+
+def resume_conflicts(saved: Mapping[str, Any], conf: Mapping[str, Any]) -> list[str]:
+    """The ``RESULT_KEYS`` in which a checkpoint's conf differs from ``conf``."""
+    return [k for k in RESULT_KEYS if saved.get(k, DEFAULT_TRAIN_CONF[k]) != conf[k]]

@@ -1,0 +1,128 @@
+"""What a training run writes besides its checkpoint and model file: ``history.csv``,
+``curves.png``, ``config.yaml`` (as YAML of plain data), and the git revision it ran at."""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import subprocess
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+from vprscale.io import atomic_path, save_text
+from vprscale.log import logger
+
+HISTORY_COLUMNS = (
+    "iteration",
+    "epoch",
+    "lr",
+    "train_loss",
+    "train_top1",
+    "val_loss",
+    "val_top1",
+    "images_per_s",
+)
+
+
+def git_revision() -> dict:
+    """``{"revision", "dirty"}`` of the git checkout holding this package (None outside git)."""
+    here = str(Path(__file__).resolve().parent)
+    try:
+        rev = subprocess.run(
+            ["git", "-C", here, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10
+        )
+        if rev.returncode != 0:
+            return {"revision": None, "dirty": None}
+        status = subprocess.run(
+            ["git", "--no-optional-locks", "-C", here, "status", "--porcelain", "-uno"],
+            capture_output=True,
+            text=True,
+            timeout=10,
+        )
+        dirty = bool(status.stdout.strip()) if status.returncode == 0 else None
+        return {"revision": rev.stdout.strip(), "dirty": dirty}
+    except (OSError, subprocess.SubprocessError):
+        return {"revision": None, "dirty": None}
+
+
+def write_history(path: Path, rows: list[dict]) -> None:
+    """``history.csv``: HISTORY_COLUMNS, floats in full precision, empty where NaN."""
+    lines = [",".join(HISTORY_COLUMNS)]
+    for row in rows:
+        cells = []
+        for col in HISTORY_COLUMNS:
+            value = row[col]
+            if isinstance(value, float):
+                cells.append("" if math.isnan(value) else repr(value))
+            else:
+                cells.append(str(value))
+        lines.append(",".join(cells))
+    save_text(path, "\n".join(lines) + "\n")
+
+
+def read_history(path: str | os.PathLike) -> list[dict]:
+    """Rows of a ``history.csv`` (ints for iteration and epoch, floats else, NaN where empty)."""
+    with open(path, newline="") as fh:
+        return [
+            {
+                k: (int(v) if k in ("iteration", "epoch") else (float(v) if v else math.nan))
+                for k, v in row.items()
+            }
+            for row in csv.DictReader(fh)
+        ]
+
+
+def plot_curves(path: Path, rows: list[dict], title: str = "") -> None:
+    """``curves.png``: loss and top-1 against iterations, train and val (matplotlib, Agg)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    FigureCanvasAgg(fig)
+    its = [r["iteration"] for r in rows]
+    for ax, key, label in zip(fig.subplots(1, 2), ("loss", "top1"), ("loss", "top-1"), strict=True):
+        for split, style in (("train", "-o"), ("val", "-s")):
+            values = [r[f"{split}_{key}"] for r in rows]
+            if any(not math.isnan(v) for v in values):
+                ax.plot(its, values, style, markersize=3, label=split)
+        ax.set_xlabel("iteration")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        ax.legend()
+        if key == "top1":
+            ax.set_ylim(-0.02, 1.02)
+    if title:
+        fig.suptitle(title)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100)
+
+
+def yaml_text(obj: Any) -> str:
+    import yaml
+
+    return yaml.safe_dump(obj, sort_keys=False, default_flow_style=False)
+
+
+class RankLog:
+    """The package logger on rank 0, silent elsewhere."""
+
+    def __init__(self, on: bool):
+        self.on = on
+
+    def __getattr__(self, name):
+        return getattr(logger, name) if self.on else (lambda *a, **k: None)
+
+
+def plain(obj: Any) -> Any:
+    """``obj`` as plain YAML/torch-safe data (dicts, lists, str, numbers, None)."""
+    if obj is None or type(obj) in (bool, int, float, str):
+        return obj
+    if isinstance(obj, str):  # str subclasses (torch.__version__)
+        return str(obj)
+    if isinstance(obj, Mapping):
+        return {str(k): plain(v) for k, v in obj.items()}
+    if isinstance(obj, list | tuple):
+        return [plain(v) for v in obj]
+    return str(obj)

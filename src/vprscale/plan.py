@@ -1,0 +1,537 @@
+"""One plan, resolved once: everything the workflow works out from a config before the first job.
+
+:func:`resolve` validates the config (schema and semantics), checks and fingerprints every local
+input, resolves the models, their cnn rows, the encoders, the sequence runs and the bag-of-words
+conf, and returns a :class:`Plan`. The Snakefile calls it once, when the DAG is built; a config
+error stops there, naming the key, before any job runs.
+
+The plan then answers two kinds of question:
+
+- **what to make**: the pairs, the wildcard values, and the target lists of each stage
+  (``match_targets``, ``table_targets``, ...), so a ``*_all`` rule is one call;
+- **what a job is given**: one method per rule, named like the rule (``plan.train_model(model)``,
+  ``plan.evaluate(dataset, reference, query, method)``), returns that job's conf: exactly what
+  its stage function reads besides its input files, merged over the stage's defaults here and
+  nowhere else. The rule passes it as ``params: conf=...``, so a change to a value reruns exactly
+  the jobs that read it (Snakemake's params rerun trigger), and the stage is handed nothing else.
+
+Everything here is plain Python over the config dict (no Snakemake), so it is unit-testable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from vprscale.baselines import bow
+from vprscale.baselines.bow import sift as bow_sift
+from vprscale.baselines.bow import tfidf as bow_tfidf
+from vprscale.baselines.bow import verify as bow_verify
+from vprscale.baselines.bow import vocabulary as bow_vocabulary
+from vprscale.baselines.seqslam import merge_conf as merge_seqslam_conf
+from vprscale.config import DEFAULT_SCHEMA, ConfigError, validate_config
+from vprscale.datasets import dataset_pairs, dataset_root, dataset_spec, traverse_specs
+from vprscale.datasets.loader import ground_truth_conf
+from vprscale.datasets.tracking import InputState, check_inputs
+from vprscale.deep.curate import resolve_curate_conf
+from vprscale.deep.models import (
+    ModelSpec,
+    caffemodel_path,
+    check_models,
+    cnn_layers,
+    cnn_models,
+    model_conf,
+    model_specs,
+    weights_label,
+)
+from vprscale.deep.train import merge_conf as merge_train_conf
+from vprscale.encoders.encode import EncoderSpec, cnn_rows, encoder_specs
+from vprscale.eval.evaluate import merge_conf as merge_evaluation_conf
+from vprscale.match.sequence import sequence_conf, sequence_runs
+from vprscale.synthetic.fractals import merge_fractal_conf
+
+TABLES = Path("results/tables")
+MERGED_TABLE = TABLES / "auc.csv"
+# the PR figure of a pair shows the pixel methods and every model at this row (layer, encoder)
+FIGURE_ROWS = (("conv5", "none"),)
+# the preprocessing keys of seqslam: (what the preprocess jobs read of it)
+PREPROCESS_KEYS = ("image_size", "patch_size")
+
+
+@dataclass
+class Plan:
+    """A resolved config: what to make and what each job is given (see the module docstring)."""
+
+    config: dict
+    inputs: InputState
+    models: dict[str, ModelSpec]
+    encoders: dict[str, EncoderSpec]
+    bow: dict
+    seqslam: dict
+    sequence_runs: list[dict]
+    evaluation: dict
+    cnn_models: list[str] = field(default_factory=list)
+    model_rows: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+
+    # ---- the config's lists ------------------------------------------------------------------
+    @property
+    def datasets(self) -> dict:
+        return self.config["datasets"]
+
+    @property
+    def webcams(self) -> dict:
+        return self.config["webcams"]
+
+    @property
+    def fractals(self) -> dict:
+        return self.config["fractals"]
+
+    @property
+    def methods(self) -> list[str]:
+        return self.config["methods"]
+
+    @property
+    def pixel_methods(self) -> list[str]:
+        """Methods with one match file per pair (``{method}.npz``); cnn has one per row."""
+        return [m for m in self.methods if m != "cnn"]
+
+    @property
+    def encoder_names(self) -> list[str]:
+        """``none`` (a layer's flattened activations), then the configured encoders."""
+        return ["none", *self.encoders]
+
+    @property
+    def pairs(self) -> list[tuple[str, str, str]]:
+        return [
+            (d, ref, query)
+            for d, dconf in self.datasets.items()
+            for ref, query in dataset_pairs(dconf)
+        ]
+
+    def traverses(self) -> list[tuple[str, str]]:
+        """Every (dataset, traverse) that a pair uses, once, in pair order."""
+        return list(dict.fromkeys((d, t) for d, ref, q in self.pairs for t in (ref, q)))
+
+    def traverse_names(self) -> list[str]:
+        """Every traverse of every dataset (a wildcard's values)."""
+        return [t for d in self.datasets.values() for t in traverse_specs(d)]
+
+    def generated_datasets(self) -> list[str]:
+        return [
+            n for n, d in self.datasets.items() if d["kind"] == "synthetic_route" and not d["root"]
+        ]
+
+    def downloaded_datasets(self) -> list[str]:
+        return [
+            n
+            for n, d in self.datasets.items()
+            if not d["root"]
+            and d["kind"] != "synthetic_route"
+            and dataset_spec(d["kind"]).downloads
+        ]
+
+    def generated_webcams(self) -> list[str]:
+        return [
+            n for n, w in self.webcams.items() if w["kind"] == "synthetic_webcams" and not w["root"]
+        ]
+
+    def cnn_groups(self) -> dict[str, tuple[tuple, list[str]]]:
+        """Models grouped by their cnn rows: rule suffix -> (rows, models). One match job and one
+        evaluation job per (pair, model) cover all its rows; models with the same rows share a
+        rule (e.g. ``match_cnn_amosnet_hybridnet``)."""
+        by_rows: dict[tuple, list[str]] = {}
+        for m in self.cnn_models:
+            by_rows.setdefault(tuple(self.model_rows[m]), []).append(m)
+        groups = {}
+        for rows, models in by_rows.items():
+            networks = sorted({self.models[m].network for m in models})
+            groups["_".join(networks)] = (rows, models)
+        if len(groups) != len(by_rows):  # two row sets over the same networks: number them
+            groups = {str(i): v for i, v in enumerate(by_rows.items())}
+        return groups
+
+    # ---- paths ---------------------------------------------------------------------------------
+    def dataset_manifest(self, dataset: str) -> str | None:
+        """The file that says a dataset is on disk (generated/downloaded), None for a root."""
+        d = self.datasets[dataset]
+        return None if d["root"] else str(dataset_root(dataset, d) / "manifest.json")
+
+    def webcam_dir(self, archive: str) -> str:
+        return self.webcams[archive]["root"] or f"resources/webcams/{archive}"
+
+    def store_file(self, name: str) -> str:
+        """The curated store a model trains on: a curated webcam archive or a fractal store."""
+        if name in self.fractals:
+            return f"resources/fractals/{name}/store.json"
+        return f"results/curated/{name}/store.json"
+
+    def descriptor_file(self, dataset, traverse, model, encoder, reference) -> str:
+        """What a cnn row of a traverse is matched from: the feature file (encoder none) or the
+        encoder's descriptor file (fitted encoders: the one fitted on the pair's reference)."""
+        if encoder == "none":
+            return f"results/features/{dataset}/{traverse}/{model}.h5"
+        base = f"results/descriptors/{dataset}/{traverse}/{model}/{encoder}"
+        return f"{base}/{reference}.h5" if self.encoders[encoder].fitted else f"{base}.h5"
+
+    def pair_outputs(self, kind, ext, dataset, reference, query, rows=None) -> list[str]:
+        """Match or evaluation files of one pair: pixel methods, then cnn model x (layer,
+        encoder) (those of ``rows`` only, if given), then the sequence-matched rows (cnn+seq)."""
+        base = f"results/{kind}/{dataset}/{reference}/{query}"
+        out = [f"{base}/{m}.{ext}" for m in self.pixel_methods]
+        for model in self.cnn_models:
+            for layer, encoder in self.model_rows[model]:
+                if rows is None or (layer, encoder) in rows:
+                    out.append(f"{base}/cnn/{model}/{layer}/{encoder}.{ext}")
+        out += [
+            f"{base}/cnn+seq/{r['model']}/{r['layer']}/{r['encoder']}.{ext}"
+            for r in self.sequence_runs
+        ]
+        return out
+
+    def figure_records(self, dataset: str, reference: str, query: str) -> list[str]:
+        """The records a pair's PR figure shows: pixel methods, every model at FIGURE_ROWS."""
+        return self.pair_outputs("evaluation", "json", dataset, reference, query, FIGURE_ROWS)
+
+    def dataset_records(self, dataset: str) -> list[str]:
+        """The evaluation records of one dataset's table: its pairs x the config's methods."""
+        return [
+            f
+            for d, ref, query in self.pairs
+            if d == dataset
+            for f in self.pair_outputs("evaluation", "json", d, ref, query)
+        ]
+
+    def merged_tables(self) -> list[str]:
+        """The dataset tables that auc.csv merges: this config's, then every other dataset table
+        that runs of other configs left in results/tables/ (sorted). All are declared inputs, so
+        that a new, updated or deleted dataset table reruns the merge."""
+        own = [str(TABLES / f"{d}.csv") for d in self.datasets]
+        others = sorted(
+            str(p)
+            for p in TABLES.glob("*.csv")
+            if p.stem not in self.datasets and p != MERGED_TABLE and not p.name.startswith(".")
+        )
+        return own + others
+
+    # ---- targets of the *_all rules ------------------------------------------------------------
+    def dataset_targets(self) -> list[str]:
+        """Datasets on disk, every used traverse's index and every pair's ground truth."""
+        out = [
+            str(dataset_root(n, self.datasets[n]) / "manifest.json")
+            for n in self.generated_datasets() + self.downloaded_datasets()
+        ]
+        out += [f"resources/webcams/{n}/manifest.json" for n in self.generated_webcams()]
+        out += [f"results/index/{d}/{t}.json" for d, t in self.traverses()]
+        out += [f"results/groundtruth/{d}/{ref}/{q}.npz" for d, ref, q in self.pairs]
+        return out
+
+    def curated_targets(self) -> list[str]:
+        stores = {s.train_on for s in self.models.values() if s.trained}
+        return [self.store_file(s) for s in sorted(stores)] + [
+            f"results/curated/{a}/store.json" for a in self.webcams
+        ]
+
+    def model_targets(self) -> list[str]:
+        """Every model file: the trained networks and their controls."""
+        return [f"results/models/{m}/model.pt" for m in self.models]
+
+    def feature_targets(self) -> list[str]:
+        return [
+            f"results/features/{d}/{t}/{m}.h5" for d, t in self.traverses() for m in self.cnn_models
+        ]
+
+    def descriptor_targets(self) -> list[str]:
+        """Every encoder's descriptor files (and so its fitted states) of every pair."""
+        out = [
+            self.descriptor_file(d, traverse, model, name, ref)
+            for d, ref, query in self.pairs
+            for name, spec in self.encoders.items()
+            for model in spec.models
+            for traverse in (ref, query)
+        ]
+        return list(dict.fromkeys(out))
+
+    def match_targets(self) -> list[str]:
+        return [f for p in self.pairs for f in self.pair_outputs("matches", "npz", *p)]
+
+    def evaluation_targets(self) -> list[str]:
+        return [f for p in self.pairs for f in self.pair_outputs("evaluation", "json", *p)]
+
+    def table_targets(self) -> list[str]:
+        """auc.csv (all datasets' rows), each dataset's table as CSV, Markdown and HTML, and with
+        encoders configured, each dataset's encoder comparison."""
+        out = [str(MERGED_TABLE)] + [
+            f"results/tables/{d}.{ext}" for d in self.datasets for ext in ("csv", "md", "html")
+        ]
+        if self.encoders:
+            out += [
+                f"results/tables/encoders/{d}.{ext}" for d in self.datasets for ext in ("csv", "md")
+            ]
+        return out
+
+    def figure_targets(self) -> list[str]:
+        out = [f"results/figures/{d}/{ref}/{q}/pr.png" for d, ref, q in self.pairs]
+        if self.encoders:
+            out += [f"results/figures/{d}/encoders.png" for d in self.datasets]
+        return out
+
+    def final_targets(self) -> list[str]:
+        return (
+            self.table_targets()
+            + self.figure_targets()
+            + self.dataset_targets()
+            + self.curated_targets()
+        )
+
+    # ---- each rule's conf: datasets.smk --------------------------------------------------------
+    def generate_route_benchmark(self, dataset: str) -> dict:
+        return self.datasets[dataset].get("generate", {})
+
+    def download_dataset(self, dataset: str) -> dict:
+        d = self.datasets[dataset]
+        return {"dataset": dataset, "kind": d["kind"]}
+
+    def generate_webcams(self, archive: str) -> dict:
+        return self.webcams[archive].get("generate", {})
+
+    def index_traverse(self, dataset: str, traverse: str) -> dict:
+        """What a traverse's image list depends on: where it lies and which files are frames."""
+        d = self.datasets[dataset]
+        t = traverse_specs(d)[traverse]
+        return {
+            "dataset": dataset,
+            "traverse": traverse,
+            "kind": d["kind"],
+            "root": d["root"],
+            "path": t.path,
+            "pattern": t.pattern,
+            "fingerprint": self.inputs.traverse_fingerprint(dataset, traverse),
+        }
+
+    def ground_truth(self, dataset: str, reference: str, query: str) -> dict:
+        d = self.datasets[dataset]
+        specs = traverse_specs(d)
+        return {
+            "dataset": dataset,
+            "reference": reference,
+            "query": query,
+            "kind": d["kind"],
+            "root": d["root"],
+            "ground_truth": ground_truth_conf(d),
+            "traverses": {
+                t: {
+                    "path": specs[t].path,
+                    "pattern": specs[t].pattern,
+                    "positions": specs[t].positions,
+                }
+                for t in (reference, query)
+            },
+            "fingerprint": self.inputs.pair_fingerprint(dataset, reference, query),
+        }
+
+    # ---- deep.smk ------------------------------------------------------------------------------
+    def curate(self, archive: str) -> dict:
+        return {
+            "curate": resolve_curate_conf(self.config["curate"]),
+            "root": self.webcam_dir(archive),
+            "fingerprint": self.inputs.archive_fingerprint(archive),
+        }
+
+    def generate_fractals(self, fractal: str) -> dict:
+        return merge_fractal_conf(self.fractals[fractal].get("generate", {}))
+
+    def download_weights(self, weightfile: str) -> dict:
+        return {"name": weightfile}
+
+    def init_model(self, model: str) -> dict:
+        """What a model's initial weights depend on (the resolved ``models:`` entry)."""
+        return model_conf(self.config, model)
+
+    def train_model(self, model: str) -> dict:
+        train = {**self.config["train"], **self.config["models"][model].get("train", {})}
+        return {"model": self.init_model(model), "train": merge_train_conf(train)}
+
+    def extract_features(self, model: str) -> dict:
+        c = self.config["cnn"]
+        return {
+            "model": model,
+            "weights": weights_label(self.config, model),
+            "layers": cnn_layers(self.config, model),
+            "dtype": c["feature_dtype"],
+            "batch_size": c["batch_size"],
+            "channels_last": c["channels_last"],
+        }
+
+    def model_init_inputs(self, model: str) -> dict:
+        """What a model's initial weights are read from: a caffemodel, another model, or nothing."""
+        spec = self.models[model]
+        if spec.caffemodel:
+            return {"caffemodel": str(caffemodel_path(spec.caffemodel))}
+        if spec.init_from:
+            return {"init": f"results/models/{spec.init_from}/model.pt"}
+        return {}
+
+    # ---- baselines.smk -------------------------------------------------------------------------
+    def seqslam_preprocess(self) -> dict:
+        return {k: self.seqslam[k] for k in PREPROCESS_KEYS}
+
+    openseqslam_preprocess = seqslam_preprocess
+
+    def sad_difference(self) -> dict:
+        return {"chunk_size": self.config["matching"]["chunk_size"]}
+
+    openseqslam_difference = sad_difference
+
+    def match_seqslam(self) -> dict:
+        return dict(self.seqslam)
+
+    match_seqslam_improved = match_seqslam
+
+    def match_sad(self) -> dict:
+        """The matching settings, and the preprocessing that the match file records."""
+        return {"preprocess": self.seqslam_preprocess(), "matching": self.config["matching"]}
+
+    def _bow(self, module, matching: bool = False) -> dict:
+        conf = {k: self.bow[k] for k in module.CONF_KEYS}
+        return {**conf, "matching": self.config["matching"]} if matching else conf
+
+    def sift_features(self) -> dict:
+        return self._bow(bow_sift)
+
+    def bow_vocabulary(self, size: str) -> dict:
+        if int(size) != self.bow["vocabulary_size"]:
+            raise ValueError(
+                f"bow vocabulary of size {size} asked for, but bow.vocabulary_size is "
+                f"{self.bow['vocabulary_size']}"
+            )
+        return self._bow(bow_vocabulary)
+
+    def bow_encode(self) -> dict:
+        return self._bow(bow_tfidf)
+
+    def match_bow(self) -> dict:
+        return {"matching": self.config["matching"]}
+
+    def verify_bow(self) -> dict:
+        return self._bow(bow_verify)
+
+    # ---- encoders.smk --------------------------------------------------------------------------
+    def encode(self, encoder: str, model: str) -> dict:
+        """What an encoder's stages depend on and are given: its resolved conf, the model's
+        labels, its plugin file and the chunk size (``fit_<name>`` and ``encode_<name>``)."""
+        spec = self.encoders[encoder]
+        return {
+            "encoder": encoder,
+            "type": spec.type,
+            "conf": spec.conf,
+            "labels": spec.layers[model],
+            "plugin": spec.plugin,
+            "chunk_size": self.config["cnn"]["encode_chunk"],
+        }
+
+    fit_encoder = encode
+
+    # ---- match.smk -----------------------------------------------------------------------------
+    def match_cnn(self, model: str) -> dict:
+        rows = [
+            {
+                "layer": layer,
+                "encoder": encoder,
+                "metric": (
+                    self.config["cnn"]["metric"]
+                    if encoder == "none"
+                    else self.encoders[encoder].metric
+                ),
+            }
+            for layer, encoder in self.model_rows[model]
+        ]
+        return {
+            "model": model,
+            "weights": weights_label(self.config, model),
+            "rows": rows,
+            "matching": self.config["matching"],
+        }
+
+    def match_sequence(self) -> dict:
+        return sequence_conf(self.config)
+
+    # ---- eval.smk ------------------------------------------------------------------------------
+    def _labels(self, model: str, layer: str, encoder: str) -> dict:
+        return {
+            "network": self.models[model].network,
+            "layer": layer,
+            "encoder": encoder,
+            "weights": weights_label(self.config, model),
+        }
+
+    def evaluate(self, dataset: str, reference: str, query: str, method: str) -> dict:
+        pair = {"dataset": dataset, "reference": reference, "query": query}
+        return {"evaluation": self.evaluation, "labels": {**pair, "method": method}}
+
+    def evaluate_cnn(self, dataset: str, reference: str, query: str, model: str) -> dict:
+        """The labels of a model's evaluation records, one per cnn row (layer, encoder)."""
+        pair = {"dataset": dataset, "reference": reference, "query": query, "method": "cnn"}
+        return {
+            "evaluation": self.evaluation,
+            "labels": [
+                {**pair, **self._labels(model, layer, encoder)}
+                for layer, encoder in self.model_rows[model]
+            ],
+        }
+
+    def evaluate_sequence(self, dataset, reference, query, model, layer, encoder) -> dict:
+        pair = {"dataset": dataset, "reference": reference, "query": query, "method": "cnn+seq"}
+        return {
+            "evaluation": self.evaluation,
+            "labels": {**pair, **self._labels(model, layer, encoder)},
+        }
+
+    def dataset_table(self, dataset: str) -> dict:
+        return {"dataset": dataset, "recall_ks": self.config["evaluation"]["recall_ks"]}
+
+    def auc_table(self) -> dict:
+        return {}
+
+    def encoder_table(self, dataset: str) -> dict:
+        return {"dataset": dataset, "order": list(self.encoders)}
+
+    def pr_figure(self) -> dict:
+        return {}
+
+
+def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
+    """Validate ``config`` in place (filling the schema's defaults) and resolve its plan.
+
+    Raises :class:`vprscale.config.ConfigError` naming the config key (or the file) for any
+    problem: schema, semantics, local inputs, models, encoders, sequence runs, bow settings.
+    """
+    try:
+        validate_config(config, schema)
+        if MERGED_TABLE.stem in config["datasets"]:
+            raise ConfigError(
+                f"dataset name {MERGED_TABLE.stem!r} is reserved: {MERGED_TABLE} is the merged "
+                "table of all datasets (results/tables/{dataset}.csv is one dataset's); rename "
+                "the dataset"
+            )
+        check_models(config)
+        inputs = check_inputs(config)
+        encoders = encoder_specs(config)
+        plan = Plan(
+            config=config,
+            inputs=inputs,
+            models=model_specs(config),
+            encoders=encoders,
+            bow=bow.merge_bow_conf(config.get("bow")),
+            seqslam=merge_seqslam_conf(
+                {**config["seqslam"], "chunk_size": config["matching"]["chunk_size"]}
+            ),
+            sequence_runs=sequence_runs(config, encoders),
+            evaluation=merge_evaluation_conf(config["evaluation"]),
+        )
+    except ConfigError:
+        raise
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
+    plan.cnn_models = cnn_models(config) if "cnn" in plan.methods else []
+    plan.model_rows = {m: cnn_rows(config, m, encoders) for m in plan.cnn_models}
+    return plan

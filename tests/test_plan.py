@@ -1,0 +1,164 @@
+"""The plan (vprscale.plan) and the layout it gives the workflow: one conf per rule, scripts that
+read nothing but it, and rule, script and stage function sharing one name."""
+
+import ast
+import copy
+import importlib
+import inspect
+import re
+from pathlib import Path
+
+import pytest
+import yaml
+
+from vprscale.baselines.seqslam import merge_conf as merge_seqslam_conf
+from vprscale.config import ConfigError
+from vprscale.plan import resolve
+
+REPO = Path(__file__).resolve().parents[1]
+SCRIPTS = REPO / "workflow" / "scripts"
+RULES = REPO / "workflow" / "rules"
+# generated rules (one per encoder or per cnn row group) and the script they share
+GENERATED = {
+    r"fit_\{name\}": "fit_encoder",
+    r"encode_\{name\}": "encode",
+    r"match_cnn_\{group\}": "match_cnn",
+    r"evaluate_cnn_\{group\}": "evaluate_cnn",
+}
+
+
+def default_config() -> dict:
+    with open(REPO / "config" / "config.yaml") as fh:
+        return yaml.safe_load(fh)
+
+
+@pytest.fixture(scope="module")
+def plan():
+    return resolve(default_config())
+
+
+def _script_stage(path: Path) -> tuple[str, str]:
+    """(module, function) that a script hands to run_rule; asserts it does nothing else."""
+    tree = ast.parse(path.read_text())
+    imports = {
+        alias.asname or alias.name: node.module
+        for node in tree.body
+        if isinstance(node, ast.ImportFrom)
+        for alias in node.names
+    }
+    calls = [
+        node.value
+        for node in tree.body
+        if isinstance(node, ast.Expr) and isinstance(node.value, ast.Call)
+    ]
+    assert len(calls) == 1, f"{path.name}: one statement, run_rule(snakemake, <stage>)"
+    call = calls[0]
+    assert isinstance(call.func, ast.Name) and call.func.id == "run_rule", path.name
+    assert [a.id for a in call.args][0] == "snakemake", path.name
+    stage = call.args[1].id
+    return imports[stage], stage
+
+
+def test_no_script_reads_the_workflow_config():
+    scripts = sorted(SCRIPTS.glob("*.py"))
+    assert len(scripts) > 30
+    for path in scripts:
+        text = path.read_text()
+        assert not re.search(r"\.config\b", text), f"{path.name} reads snakemake.config"
+        assert "params." not in text and "wildcards" not in text, path.name
+
+
+def test_every_script_calls_the_stage_function_of_its_name():
+    for path in sorted(SCRIPTS.glob("*.py")):
+        module, stage = _script_stage(path)
+        assert stage == path.stem, f"{path.name} calls {stage}"
+        func = getattr(importlib.import_module(module), stage)
+        params = list(inspect.signature(func).parameters)
+        assert params[:3] == ["conf", "inputs", "output"], f"{module}.{stage}{params}"
+        assert set(params[3:]) <= {"threads"}, f"{module}.{stage}{params}"
+
+
+def test_every_rule_runs_the_script_of_its_name():
+    rules = {}
+    for smk in sorted(RULES.glob("*.smk")):
+        text = smk.read_text()
+        names = re.findall(r"^rule (\w+):|^\s+rule:\n\s+name:\n\s+f\"([^\"]+)\"", text, re.M)
+        scripts = re.findall(r"\"\.\./scripts/(\w+)\.py\"", text)
+        runs = [n for n in names if not (n[0] or "").endswith("_all")]
+        rules.update({(a or b): smk.name for a, b in runs})
+        for (plain, generated), script in zip(
+            [n for n in runs if n[0] not in ("tables", "figures")], scripts, strict=True
+        ):
+            if plain:
+                assert script == plain, f"{smk.name}: rule {plain} runs {script}.py"
+            else:
+                pattern = next(p for p in GENERATED if re.fullmatch(p, generated))
+                assert script == GENERATED[pattern], f"{smk.name}: {generated} runs {script}.py"
+    assert {p.stem for p in SCRIPTS.glob("*.py")} <= {*rules, *GENERATED.values()}
+
+
+def test_each_rule_conf_holds_what_its_stage_reads(plan):
+    seqslam = merge_seqslam_conf({**plan.config["seqslam"], "chunk_size": 1024})
+    assert plan.seqslam == seqslam
+    assert plan.seqslam_preprocess() == {k: seqslam[k] for k in ("image_size", "patch_size")}
+    assert plan.sad_difference() == {"chunk_size": plan.config["matching"]["chunk_size"]}
+    train = plan.train_model("amosnet")
+    assert train["model"] == plan.init_model("amosnet")
+    assert train["model"]["weights"] == "trained:synthetic_amos"
+    assert train["train"]["iterations"] == plan.config["train"]["iterations"]
+    extract = plan.extract_features("amosnet")
+    assert extract["layers"][:2] == ["conv3", "conv4"] and extract["weights"]
+    cnn = plan.match_cnn("amosnet")
+    assert len(cnn["rows"]) == len(plan.model_rows["amosnet"])
+    assert cnn["rows"][0] == {"layer": "conv3", "encoder": "none", "metric": "cosine"}
+    labels = plan.evaluate_cnn("synthetic", "day", "night", "amosnet")["labels"]
+    assert [r["layer"] for r in labels] == [layer for layer, _ in plan.model_rows["amosnet"]]
+    assert labels[0]["method"] == "cnn" and labels[0]["query"] == "night"
+    assert plan.evaluate("synthetic", "day", "night", "sad")["labels"]["method"] == "sad"
+    with pytest.raises(ValueError, match="bow.vocabulary_size is 1000"):
+        plan.bow_vocabulary("5")
+
+
+def test_encoder_entries_name_their_type():
+    config = default_config()
+    config["encoders"] = {
+        "multiscale": {},
+        "ms_vprbench": {"type": "multiscale", "cells": "vprbench", "layers": ["conv5"]},
+    }
+    config["sequence"] = {}
+    plan = resolve(config)
+    a, b = plan.encoders["multiscale"], plan.encoders["ms_vprbench"]
+    assert a.type == b.type == "multiscale" and a.encoder is b.encoder
+    assert b.conf["cells"] == "vprbench" and a.conf["cells"] != "vprbench"
+    assert b.layers["amosnet"] == ["conv5"]
+    assert plan.encode("ms_vprbench", "amosnet")["type"] == "multiscale"
+    assert "ms_vprbench" in plan.encoder_names
+    bad = copy.deepcopy(config)
+    bad["encoders"] = {"mine": {"type": "pyramid"}}
+    with pytest.raises(ConfigError, match=r"encoders\.mine\.type"):
+        resolve(bad)
+
+
+def test_resolve_names_the_key_of_a_bad_config():
+    config = default_config()
+    config["sequence"]["runs"][0]["layer"] = "conv9"
+    with pytest.raises(ConfigError, match=r"sequence\.runs\[0\]"):
+        resolve(config)
+    config = default_config()
+    config["datasets"]["auc"] = config["datasets"].pop("synthetic")
+    with pytest.raises(ConfigError, match="dataset name 'auc' is reserved"):
+        resolve(config)
+
+
+def test_readme_lists_every_rule_script_and_function():
+    readme = (REPO / "README.md").read_text()
+    rows = re.findall(
+        r"^\| `(\w+\.smk)` \| `([\w<>]+)` \| `scripts/(\w+)\.py` \| `([\w.]+)` \|$", readme, re.M
+    )
+    listed = {script: (smk, rule, func) for smk, rule, script, func in rows}
+    assert set(listed) == {p.stem for p in SCRIPTS.glob("*.py")}
+    for path in SCRIPTS.glob("*.py"):
+        module, stage = _script_stage(path)
+        smk, rule, func = listed[path.stem]
+        assert func == f"{module}.{stage}", path.name
+        assert f'"../scripts/{path.stem}.py"' in (RULES / smk).read_text(), (smk, path.name)

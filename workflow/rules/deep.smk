@@ -1,0 +1,140 @@
+# The deep branch (vprscale.deep): SPED-style curation of webcam archives and formula-driven
+# pre-training data; models (published weights, seeded initial weights for the random-init
+# controls and copied layers, place-classification training); per-layer features of every
+# traverse.
+
+
+def webcam_manifest(wildcards):
+    """The generated archive's manifest, or none for a root: folder (fingerprinted instead)."""
+    w = PLAN.webcams[wildcards.archive]
+    return [] if w["root"] else f"resources/webcams/{wildcards.archive}/manifest.json"
+
+
+def model_init_inputs(wildcards):
+    """What a model's initial weights are read from: a caffemodel, another model, or nothing."""
+    return PLAN.model_init_inputs(wildcards.model)
+
+
+def train_inputs(wildcards):
+    spec = PLAN.models[wildcards.model]
+    return {"store": PLAN.store_file(spec.train_on), **model_init_inputs(wildcards)}
+
+
+rule curate_all:
+    input:
+        PLAN.curated_targets(),
+
+
+rule train_all:
+    input:
+        PLAN.model_targets(),
+
+
+rule extract_all:
+    input:
+        PLAN.feature_targets(),
+
+
+# A webcam archive (one folder per camera) -> a curated store: manifest, removal report, images
+# resized once to the training size. A root: archive is tracked by a fingerprint of its files.
+rule curate:
+    input:
+        manifest=webcam_manifest,
+    output:
+        "results/curated/{archive}/store.json",
+    log:
+        "results/logs/curate/{archive}.log",
+    benchmark:
+        "results/benchmarks/curate/{archive}.tsv"
+    threads: 2
+    params:
+        conf=stage_conf("curate"),
+    script:
+        "../scripts/curate.py"
+
+
+# FractalDB-style classes of iterated-function-system fractals, written as a curated store.
+rule generate_fractals:
+    output:
+        "resources/fractals/{fractal}/store.json",
+    log:
+        "results/logs/generate_fractals/{fractal}.log",
+    benchmark:
+        "results/benchmarks/generate_fractals/{fractal}.tsv"
+    threads: 2
+    params:
+        conf=stage_conf("generate_fractals"),
+    script:
+        "../scripts/generate_fractals.py"
+
+
+rule download_weights:
+    output:
+        "resources/weights/{weightfile}.caffemodel",
+    log:
+        "results/logs/download_weights/{weightfile}.log",
+    params:
+        conf=stage_conf("download_weights"),
+    script:
+        "../scripts/download_weights.py"
+
+
+rule init_model:
+    input:
+        unpack(model_init_inputs),
+    output:
+        "results/models/{model}/model.pt",
+    log:
+        "results/logs/init_model/{model}.log",
+    wildcard_constraints:
+        model=alternatives(m for m, spec in PLAN.models.items() if not spec.trained),
+    params:
+        conf=stage_conf("init_model"),
+    script:
+        "../scripts/init_model.py"
+
+
+# Checkpoints (results/models/{model}/checkpoint.pt) are not outputs: a killed job resumes from
+# the last one when rerun.
+rule train_model:
+    input:
+        unpack(train_inputs),
+    output:
+        model="results/models/{model}/model.pt",
+        history="results/models/{model}/history.csv",
+        curves=report(
+            "results/models/{model}/curves.png",
+            caption="../report/curves.rst",
+            category="Training",
+            labels={"model": "{model}"},
+        ),
+    log:
+        "results/logs/train_model/{model}.log",
+    benchmark:
+        "results/benchmarks/train_model/{model}.tsv"
+    wildcard_constraints:
+        model=alternatives(m for m, spec in PLAN.models.items() if spec.trained),
+    threads: 2
+    params:
+        conf=stage_conf("train_model"),
+    script:
+        "../scripts/train_model.py"
+
+
+# Every configured layer of a model for the frames of one traverse, from one forward pass per
+# batch: the feature cache that the cnn method and every encoder read.
+rule extract_features:
+    input:
+        model="results/models/{model}/model.pt",
+        index="results/index/{dataset}/{traverse}.json",
+    output:
+        "results/features/{dataset}/{traverse}/{model}.h5",
+    log:
+        "results/logs/extract_features/{dataset}/{traverse}/{model}.log",
+    benchmark:
+        "results/benchmarks/extract_features/{dataset}/{traverse}/{model}.tsv"
+    threads: 2
+    params:
+        conf=stage_conf("extract_features"),
+    script:
+        "../scripts/extract_features.py"

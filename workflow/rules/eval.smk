@@ -1,0 +1,184 @@
+# Ground truth + matches -> metrics per (dataset, reference, query, method), then the tables and
+# figures (vprscale.eval), all marked for the HTML report (snakemake --report results/report.html).
+# One table per dataset, then auc.csv merges every dataset table in results/tables/ (also those of
+# runs with other configs), so that runs of different configs add up.
+
+
+def pair_records(wildcards):
+    """The records of a pair's PR figure (vprscale.plan.FIGURE_ROWS of every model)."""
+    return PLAN.figure_records(wildcards.dataset, wildcards.reference, wildcards.query)
+
+
+rule evaluate_all:
+    input:
+        PLAN.evaluation_targets(),
+
+
+rule tables:
+    input:
+        PLAN.table_targets(),
+
+
+rule figures:
+    input:
+        PLAN.figure_targets(),
+
+
+rule evaluate:
+    input:
+        matches="results/matches/{dataset}/{reference}/{query}/{method}.npz",
+        ground_truth="results/groundtruth/{dataset}/{reference}/{query}.npz",
+    output:
+        "results/evaluation/{dataset}/{reference}/{query}/{method}.json",
+    log:
+        "results/logs/evaluate/{dataset}/{reference}/{query}/{method}.log",
+    params:
+        conf=stage_conf("evaluate"),
+    script:
+        "../scripts/evaluate.py"
+
+
+# cnn matches: the same evaluation, one job per (pair, model) over its rows (layer x encoder),
+# with the model's network, layer, encoder and weights labels.
+for group, (rows, models) in PLAN.cnn_groups().items():
+
+    rule:
+        name:
+            f"evaluate_cnn_{group}"
+        input:
+            matches=[
+                f"results/matches/{{dataset}}/{{reference}}/{{query}}/cnn/{{model}}/{layer}/{encoder}.npz"
+                for layer, encoder in rows
+            ],
+            ground_truth="results/groundtruth/{dataset}/{reference}/{query}.npz",
+        output:
+            [
+                f"results/evaluation/{{dataset}}/{{reference}}/{{query}}/cnn/{{model}}/{layer}/{encoder}.json"
+                for layer, encoder in rows
+            ],
+        log:
+            "results/logs/evaluate/{dataset}/{reference}/{query}/cnn/{model}.log",
+        wildcard_constraints:
+            model=alternatives(models),
+        params:
+            conf=stage_conf("evaluate_cnn"),
+        script:
+            "../scripts/evaluate_cnn.py"
+
+
+# sequence-matched cnn rows (method cnn+seq): one evaluation per match file.
+rule evaluate_sequence:
+    input:
+        matches="results/matches/{dataset}/{reference}/{query}/cnn+seq/{model}/{layer}/{encoder}.npz",
+        ground_truth="results/groundtruth/{dataset}/{reference}/{query}.npz",
+    output:
+        "results/evaluation/{dataset}/{reference}/{query}/cnn+seq/{model}/{layer}/{encoder}.json",
+    log:
+        "results/logs/evaluate/{dataset}/{reference}/{query}/cnn+seq/{model}/{layer}/{encoder}.log",
+    params:
+        conf=stage_conf("evaluate_sequence"),
+    script:
+        "../scripts/evaluate_sequence.py"
+
+
+rule dataset_table:
+    input:
+        records=lambda w: PLAN.dataset_records(w.dataset),
+    output:
+        table=report(
+            "results/tables/{dataset}.csv",
+            caption="../report/dataset_table.rst",
+            category="Tables",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "CSV"},
+        ),
+        markdown=report(
+            "results/tables/{dataset}.md",
+            caption="../report/dataset_table.rst",
+            category="Tables",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "Markdown"},
+        ),
+        html=report(
+            "results/tables/{dataset}.html",
+            caption="../report/dataset_table.rst",
+            category="Tables",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "HTML"},
+        ),
+    log:
+        "results/logs/dataset_table/{dataset}.log",
+    params:
+        conf=stage_conf("dataset_table"),
+    script:
+        "../scripts/dataset_table.py"
+
+
+rule auc_table:
+    input:
+        tables=PLAN.merged_tables(),
+    output:
+        report(
+            "results/tables/auc.csv",
+            caption="../report/auc.rst",
+            category="Tables",
+            subcategory="all datasets",
+            labels={"dataset": "all", "format": "CSV"},
+        ),
+    log:
+        "results/logs/auc_table.log",
+    params:
+        conf=stage_conf("auc_table"),
+    script:
+        "../scripts/auc_table.py"
+
+
+# The encoders side by side on each network's last conv layer (the paper's Figure 5).
+rule encoder_table:
+    input:
+        table="results/tables/{dataset}.csv",
+    output:
+        table="results/tables/encoders/{dataset}.csv",
+        markdown=report(
+            "results/tables/encoders/{dataset}.md",
+            caption="../report/encoders.rst",
+            category="Encoders",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "Markdown"},
+        ),
+        figure=report(
+            "results/figures/{dataset}/encoders.png",
+            caption="../report/encoders.rst",
+            category="Encoders",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "figure"},
+        ),
+    log:
+        "results/logs/encoder_table/{dataset}.log",
+    params:
+        conf=stage_conf("encoder_table"),
+    script:
+        "../scripts/encoder_table.py"
+
+
+rule pr_figure:
+    input:
+        records=pair_records,
+    output:
+        report(
+            "results/figures/{dataset}/{reference}/{query}/pr.png",
+            caption="../report/pr.rst",
+            category="Precision-recall",
+            subcategory="{dataset}",
+            labels={
+                "dataset": "{dataset}",
+                "reference": "{reference}",
+                "query": "{query}",
+            },
+        ),
+    log:
+        "results/logs/pr_figure/{dataset}/{reference}/{query}.log",
+    params:
+        conf=stage_conf("pr_figure"),
+    script:
+        "../scripts/pr_figure.py"
