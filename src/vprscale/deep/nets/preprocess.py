@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from vprscale.deep.nets.alexnet import IMAGENET_MEAN_BGR, PLACES205_MEAN_BGR, network_mean
+from vprscale.deep.nets.registry import IMAGENET_MEAN_BGR, PLACES205_MEAN_BGR, network_mean
 
 __all__ = [
     "CAFFE_MEAN_BGR",
