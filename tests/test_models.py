@@ -164,3 +164,56 @@ def test_init_model_writes_the_one_model_file_format_and_load_model_reads_it(tmp
         load_model(tmp_path / "nometa.pt")
     with pytest.raises(FileNotFoundError, match="missing.pt"):
         load_model(tmp_path / "missing.pt")
+
+
+def test_a_caffemodel_must_fill_every_layer_its_label_claims(tmp_path):
+    """Issue 13.2: a file whose layer names match none of the network's loaded nothing and the
+    model, still random, was labelled caffe:<file>. Now it fails, naming what is missing."""
+    import numpy as np
+    from test_caffemodel import layer, net
+
+    from vprscale.deep.models import initial_model, model_conf
+    from vprscale.deep.nets.caffemodel import CaffeModelError
+
+    blobs = _caffenet_file(tmp_path / "full.caffemodel")
+    renamed = tmp_path / "renamed.caffemodel"
+    renamed.write_bytes(
+        net(
+            *[
+                layer(f"my_{n}", "InnerProduct", [np.asarray(b) for b in v])
+                for n, v in blobs.items()
+            ]
+        )
+    )
+    config = {"models": {"m": {"network": "caffenet", "caffemodel": str(renamed)}}}
+    with pytest.raises(
+        CaffeModelError, match=r"models\.m\.caffemodel: .* no weights for conv1, "
+    ) as err:
+        initial_model(model_conf(config, "m"), caffemodel=renamed)
+    assert "my_conv1" in str(err.value) and "caffe:renamed claims every layer" in str(err.value)
+    # a file with the conv layers only: fc6-fc8 would stay random, so it is refused too
+    convs = tmp_path / "convs.caffemodel"
+    convs.write_bytes(
+        net(*[layer(n, "Convolution", list(v)) for n, v in blobs.items() if n.startswith("conv")])
+    )
+    with pytest.raises(CaffeModelError, match=r"no weights for fc6, fc7, fc8 "):
+        initial_model(model_conf(config, "m"), caffemodel=convs)
+
+
+def test_init_layers_must_name_layers_of_both_models(tmp_path):
+    from vprscale.deep.models import init_model, initial_model, model_conf
+
+    config = {
+        "models": {
+            "src": {"network": "caffenet", "input_size": 67},
+            "dst": {
+                "network": "hybridnet",
+                "input_size": 67,
+                "init_from": "src",
+                "init_layers": ["conv1", "conv6"],
+            },
+        }
+    }
+    init_model(model_conf(config, "src"), {}, str(tmp_path / "src.pt"))
+    with pytest.raises(ValueError, match=r"models\.dst\.init_layers: conv6 are not layers .* of "):
+        initial_model(model_conf(config, "dst"), init_file=tmp_path / "src.pt")

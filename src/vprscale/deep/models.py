@@ -328,16 +328,19 @@ def initial_model(
     model = build_network(spec.network, num_classes=n, input_size=spec.input_size, init=spec.init)
     if caffemodel is not None:
         blobs = read_caffemodel(caffemodel)
-        aliases = {v: k for k, v in getattr(model, "caffe_names", {}).items()}
-        layers = [aliases.get(k, k) for k in blobs if aliases.get(k, k) in model.param_layers()]
-        fc8 = blobs.get("fc8") or blobs.get(getattr(model, "caffe_names", {}).get("fc8", ""))
-        if fc8 and len(fc8) > 1 and fc8[1].size != n:  # the bias length is the class count
-            layers = [x for x in layers if x != "fc8"]
-        loaded = load_caffe_weights(model, caffemodel, layers=layers)
+        layers = _caffe_layers(model, name, n, caffemodel, blobs)
+        loaded = load_caffe_weights(model, caffemodel, layers=layers, blobs=blobs)
         logger.info("model %s: loaded %s from %s", name, ", ".join(loaded), caffemodel)
     elif init_file is not None:
         source, source_meta = load_model(init_file)
         own, theirs = dict(model.named_children()), dict(source.named_children())
+        for where, layers in (("this model", own), (f"{init_file}", theirs)):
+            unknown = [x for x in spec.init_layers if not _has_weights(layers.get(x))]
+            if unknown:
+                raise ValueError(
+                    f"models.{name}.init_layers: {', '.join(unknown)} are not layers with "
+                    f"weights of {where} (it has {', '.join(_weight_layers(layers))})"
+                )
         for layer in spec.init_layers:
             a, b = own[layer].state_dict(), theirs[layer].state_dict()
             for key, value in b.items():
@@ -355,6 +358,42 @@ def initial_model(
             source_meta.get("weights", ""),
         )
     return model
+
+
+def _has_weights(module) -> bool:
+    return module is not None and getattr(module, "weight", None) is not None
+
+
+def _weight_layers(children: dict) -> list[str]:
+    return [k for k, m in children.items() if _has_weights(m)]
+
+
+def _caffe_layers(model, name: str, num_classes: int, caffemodel, blobs: dict) -> list[str]:
+    """Every conv and fc layer of ``model``, to be filled from ``caffemodel``, since its weights
+    label (``caffe:<file>``) claims them all; fc8 is left out only when the file's has another
+    class count (a model trained from these weights learns its own). Raises naming the layers
+    the file lacks and the layers it has, instead of a model that is silently random-init."""
+    from vprscale.deep.nets.caffemodel import CaffeModelError
+
+    caffe_names = dict(getattr(model, "caffe_names", {}) or {})
+
+    def in_file(layer):
+        return next((k for k in (layer, caffe_names.get(layer)) if k in blobs), None)
+
+    layers = list(model.param_layers())
+    fc8 = in_file("fc8")
+    if fc8 and len(blobs[fc8]) > 1 and blobs[fc8][1].size != num_classes:  # bias = class count
+        layers.remove("fc8")
+    missing = [x for x in layers if in_file(x) is None]
+    if missing:
+        raise CaffeModelError(
+            f"models.{name}.caffemodel: {caffemodel} has no weights for {', '.join(missing)} "
+            f"(the file's layers with weights: {', '.join(blobs) or 'none'}); its weights label "
+            f"caffe:{Path(caffemodel).stem} claims every layer. To take only some layers of a "
+            "published network, make a model of that network with this caffemodel and copy "
+            "them with init_from and init_layers"
+        )
+    return layers
 
 
 # ---- the rules ----------------------------------------------------------------------------------

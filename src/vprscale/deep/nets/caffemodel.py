@@ -318,11 +318,12 @@ def _fit(blob: np.ndarray, shape: tuple[int, ...]) -> np.ndarray | None:
     return blob.reshape(shape) if tuple(a) == shape else None
 
 
-def load_caffe_weights(model, path: str | os.PathLike, layers=None) -> list[str]:
+def load_caffe_weights(model, path: str | os.PathLike, layers=None, blobs=None) -> list[str]:
     """Copy a caffemodel's weights into ``model`` by layer name; return the layers loaded.
 
     ``layers``: module names to load (default: every conv and fc layer of the model), e.g.
-    ``["conv1", …, "conv5"]`` to initialise HybridNet from CaffeNet. A module is matched to the
+    ``["conv1", …, "conv5"]`` to initialise HybridNet from CaffeNet; ``blobs``: the file as
+    :func:`read_caffemodel` read it, if the caller has it already. A module is matched to the
     file's layer of the same name or of its Caffe alias (``model.caffe_names``, e.g. ``fc7`` ->
     ``fc7_new`` for the authors' AMOSNet/HybridNet files). Every shape is checked before anything
     is copied; a layer missing from the file or a blob of another shape raises
@@ -330,7 +331,7 @@ def load_caffe_weights(model, path: str | os.PathLike, layers=None) -> list[str]
     """
     import torch
 
-    blobs = read_caffemodel(path)
+    blobs = read_caffemodel(path) if blobs is None else blobs
     children = dict(model.named_children())
     params = getattr(model, "param_layers", None)
     default = (
