@@ -417,6 +417,38 @@ def test_pipeline_runs_move_a_checkpoint_of_other_settings_or_inputs_aside(store
     assert T.read_history(out / "history.csv")[-1]["lr"] == 0.1
 
 
+def test_a_forced_retrain_trains_afresh_and_other_code_is_not_resumed(store, tmp_path, monkeypatch):
+    """Issue 13.3: a finished run's final checkpoint is not crash recovery. Deleting model.pt (or
+    --forcerun train_model, which deletes it) trains again from the start, and a checkpoint of
+    other training code is not resumed either; both are moved aside, never deleted."""
+    from vprscale.deep.train import checkpoint
+
+    out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
+    stale = out / "checkpoint.pt.stale"
+    first, _ = run(conf, store, out, inputs={"files": "a"})
+    assert (
+        torch.load(out / "checkpoint.pt", weights_only=True)["code"] == checkpoint.training_code()
+    )
+    (out / "model.pt").unlink()
+    again, summary = run(conf, store, out, inputs={"files": "a"})
+    assert summary["resumed_from"] is None and stale.is_file()
+    assert len(T.read_history(out / "history.csv")) == 2  # both epochs trained again
+    for a, b in zip(first.state_dict().values(), again.state_dict().values(), strict=True):
+        assert torch.equal(a, b)  # the same seed: the same weights, now from a real run
+    # the library path too: no inputs
+    stale.unlink()
+    (out / "model.pt").unlink()
+    _, summary = run(conf, store, out)
+    assert summary["resumed_from"] is None and stale.is_file()
+    # a checkpoint mid-run, written by other training code: moved aside, afresh
+    stale.unlink()
+    (out / "model.pt").unlink()
+    longer = {**conf, "iterations": 12}
+    monkeypatch.setattr(checkpoint, "training_code", lambda: "other code")
+    _, summary = run(longer, store, out)
+    assert summary["resumed_from"] is None and stale.is_file()
+
+
 # ---- subprocess runs: kill and resume, DDP
 
 

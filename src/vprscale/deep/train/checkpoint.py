@@ -19,6 +19,7 @@ training ``summary``). :func:`read_model_file` reads it back and refuses anythin
 
 from __future__ import annotations
 
+import hashlib
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -45,6 +46,22 @@ MODEL_FORMAT = "vprscale.model/1"
 # what a run writes into its folder (model.pt last: its presence means training finished)
 OUTPUT_FILES = ("config.yaml", "checkpoint.pt", "history.csv", "curves.png", "model.pt")
 INPUTS_FILE = "train_inputs.json"
+
+
+# the code a checkpoint depends on: a checkpoint of other training code is not resumed
+_PACKAGE = Path(__file__).resolve().parents[2]  # src/vprscale
+TRAINING_CODE = ("deep/train", "deep/nets", "deep/store.py", "deep/models.py")
+
+
+def training_code() -> str:
+    """sha256 of the training code (:data:`TRAINING_CODE` under the package: the loop, the
+    networks, the store reader, the model files), recorded in every checkpoint."""
+    digest = hashlib.sha256()
+    for part in TRAINING_CODE:
+        path = _PACKAGE / part
+        for file in sorted(path.rglob("*.py")) if path.is_dir() else [path]:
+            digest.update(str(file.relative_to(_PACKAGE)).encode() + b"\0" + file.read_bytes())
+    return digest.hexdigest()
 
 
 def save_torch(path: str | Path, obj: Any) -> None:
@@ -176,6 +193,7 @@ def save_checkpoint(state: TrainState, iteration: int, stats=None) -> None:
             "world_size": env.world_size,
             "rng": states,
             "torch": str(torch.__version__),
+            "code": training_code(),
         },
     )
     state.log.debug("checkpoint at iteration %d", iteration)
@@ -270,8 +288,10 @@ def resolve_resume(
        (``ValueError``); one of the same length means the run is finished (``finished``);
        another length continues from the checkpoint.
     3. With ``resume``, a ``checkpoint.pt`` is refused when it is no checkpoint, was written with
-       other settings or another store (naming the keys), or is beyond ``iterations``; else it
-       is the one resumed (``checkpoint``).
+       other settings or another store (naming the keys), or is beyond ``iterations``. It is
+       moved aside to ``checkpoint.pt.stale`` (a fresh start, with a warning) when it is the
+       final checkpoint of a finished run or was written by other training code
+       (:func:`_not_resumable`); else it is the one resumed (``checkpoint``).
     4. Earlier outputs are removed: ``model.pt``, or without ``resume`` every output.
 
     Every rank reads the same files before rank 0 writes (barriers in between under DDP).
@@ -315,9 +335,30 @@ def resolve_resume(
                 f"cannot resume {paths['checkpoint.pt']}: it is at iteration "
                 f"{ckpt['iteration']}, beyond train.iterations {conf['iterations']}"
             )
+    why = _not_resumable(ckpt, conf) if ckpt is not None else None
     barrier(env)
     if env.is_main:
+        if why:
+            stale = paths["checkpoint.pt"].with_name("checkpoint.pt.stale")
+            paths["checkpoint.pt"].replace(stale)
+            log.warning(
+                "%s %s: moved aside to %s, training afresh", paths["checkpoint.pt"], why, stale
+            )
         for name in ["model.pt"] if resume else OUTPUT_FILES:
             paths[name].unlink(missing_ok=True)
     barrier(env)
-    return Resume(checkpoint=ckpt)
+    return Resume(checkpoint=None if why else ckpt)
+
+
+def _not_resumable(ckpt: Mapping[str, Any], conf: Mapping[str, Any]) -> str | None:
+    """Why a checkpoint of the same settings must still not be resumed, or None: a checkpoint
+    is crash recovery, so the final one of a finished run (its model.pt deleted, or a retrain
+    forced) is not, and neither is one written by other training code (:func:`training_code`)."""
+    if ckpt["iteration"] == conf["iterations"]:
+        return (
+            "is the final checkpoint of a finished run (its model.pt was deleted or a retrain "
+            "forced)"
+        )
+    if ckpt.get("code") != training_code():
+        return "was written by other training code (vprscale.deep.train.checkpoint.training_code)"
+    return None
