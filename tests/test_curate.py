@@ -288,7 +288,16 @@ def test_store_layout_default_size(hand, tmp_path):
     result = curate({"min_images": 3}, archive, out)
     assert result["size"] == 256
     store = json.loads((out / "store.json").read_text())
-    assert set(store) == {"kind", "size", "n_classes", "n_train", "n_val", "conf", "archive"}
+    assert set(store) == {
+        "kind",
+        "size",
+        "n_classes",
+        "n_train",
+        "n_val",
+        "conf",
+        "archive",
+        "content",
+    }
     assert store["kind"] == "curated" and store["archive"] == str(archive)
     assert store["conf"] == resolve_curate_conf({"min_images": 3})
     with open(out / "manifest.csv", newline="") as fh:
@@ -567,3 +576,25 @@ def test_real_archive(shared_data, tmp_path):
     )
     store = read_store(out)
     assert len(store.items("train")) == result["n_train"]
+
+
+def test_an_edited_image_changes_store_json(synthetic, tmp_path):
+    """Issue 13.1: training reads a store through store.json. Re-curating an archive in which
+    one image was replaced gave a byte-identical store.json and manifest, so a separate
+    `snakemake train_all` never retrained. Now store.json carries the images' content."""
+    archive = tmp_path / "archive"
+    shutil.copytree(synthetic[0], archive)
+    conf = resolve_curate_conf(SMALL)
+    first = curate_archive(conf, archive, tmp_path / "a")
+    assert curate_archive(conf, archive, tmp_path / "b")["content"] == first["content"]
+    rows = read_store(tmp_path / "a").rows
+    a, b = rows[0], next(r for r in rows if r.camera != rows[0].camera)
+    path_a, path_b = (
+        Path(r.source) if Path(r.source).is_absolute() else archive / r.source for r in (a, b)
+    )
+    path_a.write_bytes(path_b.read_bytes())  # another camera's good image under the same name
+    edited = curate_archive(conf, archive, tmp_path / "c")
+    manifest = [(tmp_path / d / "manifest.csv").read_text() for d in ("a", "c")]
+    assert manifest[0] == manifest[1]  # the same rows: only the content tells them apart
+    assert edited["content"] != first["content"]
+    assert json.loads((tmp_path / "c" / "store.json").read_text())["content"] == edited["content"]

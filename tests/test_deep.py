@@ -1,6 +1,7 @@
 """The deep branch end to end on a tiny config: curate -> train -> extract -> cnn rows."""
 
 import json
+from pathlib import Path
 
 import h5py
 import numpy as np
@@ -145,3 +146,37 @@ def test_training_and_test_places_never_coincide():
         assert len(set(seeds)) == len(seeds)
         assert min(seeds) >= WORLD_SEED_OFFSET > MAX_SEED >= max(route_seeds)
         assert not set(seeds) & route_seeds
+
+
+def test_an_edited_webcam_image_retrains_across_separate_invocations(tmp_path):
+    """Issue 13.1 end to end: train, replace one image of a root: archive, `curate_all`, then
+    `train_all` in another invocation must retrain (it said "Nothing to be done")."""
+    from vprscale.synthetic.webcams import generate_webcam_archive
+
+    archive = tmp_path / "archive"
+    generate_webcam_archive(TINY_DEEP["webcams"]["cams"]["generate"], archive)
+    config = {
+        **{k: TINY_DEEP[k] for k in ("datasets", "curate", "train", "cnn")},
+        "webcams": {"cams": {"kind": "amos", "root": str(archive)}},
+        "fractals": {},
+        "models": {"amosnet": {"network": "amosnet", "input_size": 67, "train_on": "cams"}},
+        "methods": ["sad"],
+        "encoders": {},
+        "sequence": {},
+    }
+    work = tmp_path / "work"
+    write_config(work, config)
+    snakemake(work, "--cores", "2", "train_all")
+    dry = snakemake(work, "-n", "--cores", "2", "train_all")
+    assert "Nothing to be done" in dry.stdout + dry.stderr
+    kept = [r for r in read_table(work / "results/curated/cams/manifest.csv")]
+    a = next(r for r in kept if r["split"] == "train")
+    b = next(r for r in kept if r["camera"] != a["camera"])
+    src = [
+        Path(r["source"]) if Path(r["source"]).is_absolute() else archive / r["source"]
+        for r in (a, b)
+    ]
+    src[0].write_bytes(src[1].read_bytes())
+    snakemake(work, "--cores", "2", "curate_all")
+    dry = snakemake(work, "-n", "--quiet", "rules", "--cores", "2", "train_all")
+    assert "train_model" in dry.stdout + dry.stderr, dry.stdout

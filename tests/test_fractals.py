@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from vprscale.deep import store as curated_store
-from vprscale.deep.store import read_store
+from vprscale.deep.store import content_fingerprint, read_store
 from vprscale.synthetic import fractals, generate_fractal_store
 from vprscale.synthetic.fractals import (
     FILL_POINTS,
@@ -97,7 +97,7 @@ def test_layout_manifest_and_store(store):
 
     stored = json.loads((out / "store.json").read_text())
     assert stored == result
-    assert stored == {
+    assert {k: v for k, v in stored.items() if k != "content"} == {
         "kind": "curated",
         "source": "fractal",
         "size": SIZE,
@@ -106,6 +106,9 @@ def test_layout_manifest_and_store(store):
         "n_val": N_CLASSES * N_VAL,
         "conf": merge_fractal_conf(TINY),
     }
+    # the content fingerprint: the manifest and every image's bytes, in manifest order
+    manifest = (out / "manifest.csv").read_text()
+    assert stored["content"] == content_fingerprint(out, manifest, read_store(out).rows)
     ifs = json.loads((out / "ifs.json").read_text())
     assert [c["camera"] for c in ifs["classes"]] == [f"fractal_{k:04d}" for k in range(N_CLASSES)]
     for entry in ifs["classes"]:

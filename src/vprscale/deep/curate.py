@@ -574,7 +574,7 @@ def curate_archive(
         "conf": conf,
         "archive": str(archive),
     }
-    write_store(out_dir, items, store)  # manifest.csv, classes.csv, then store.json last
+    store = write_store(out_dir, items, store)  # manifest.csv, classes.csv, store.json last
     logger.info(
         "curated %s: %d of %d cameras kept, %d train + %d val images at %dx%d; removed %s",
         archive,

@@ -9,7 +9,12 @@ Layout of a store folder::
                     empty); classes in index order
     classes.csv     CLASSES_COLUMNS: class_index, camera, n_train, n_val
     store.json      written LAST: {"kind": "curated", "size", "n_classes", "n_train", "n_val",
-                    ...the writer's own keys}; a folder without it is an incomplete store
+                    ...the writer's own keys, "content": sha256 of the manifest and of every
+                    image's bytes}; a folder without it is an incomplete store
+
+``content`` makes ``store.json`` (the one file a training job reads the store through) change
+whenever any stored image does, so a re-curated archive with an edited image retrains what was
+trained on it, even when the manifest is the same.
 
 A writer may put other files beside these (curation's reports, the fractals' ``ifs.json``);
 :func:`clear_store` removes an earlier store (``store.json`` first) before a writer starts.
@@ -18,6 +23,7 @@ A writer may put other files beside these (curation's reports, the fractals' ``i
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import shutil
@@ -125,12 +131,14 @@ def _class_rows(items: Sequence[StoreItem], n_classes: int) -> list[list[Any]]:
     return [[k, cameras[k], c["train"], c["val"]] for k, c in enumerate(counts)]
 
 
-def write_store(out_dir: str | Path, items: Sequence[StoreItem], meta: Mapping[str, Any]) -> None:
+def write_store(out_dir: str | Path, items: Sequence[StoreItem], meta: Mapping[str, Any]) -> dict:
     """Write ``manifest.csv`` (``items``, in their order) and ``classes.csv`` (one row per class,
     its camera and split counts, from ``items``), then ``store.json`` = ``meta`` as given, LAST.
 
-    ``meta`` is the whole ``store.json`` (its key order is the file's): ``kind`` must be
-    :data:`STORE_KIND` and ``n_classes``, ``n_train``, ``n_val`` must be those of ``items``.
+    ``meta`` is ``store.json`` but its ``content`` (:func:`content_fingerprint`, added last; its
+    key order is the file's): ``kind`` must be :data:`STORE_KIND` and ``n_classes``,
+    ``n_train``, ``n_val`` must be those of ``items``, whose images are written already. Returns
+    what ``store.json`` holds.
     """
     out_dir = Path(out_dir)
     if meta.get("kind") != STORE_KIND:
@@ -140,9 +148,25 @@ def write_store(out_dir: str | Path, items: Sequence[StoreItem], meta: Mapping[s
         n = sum(item.split == split for item in items)
         if meta[f"n_{split}"] != n:
             raise ValueError(f"store.json says n_{split} {meta[f'n_{split}']}, the items {n}")
-    save_text(out_dir / MANIFEST_FILE, csv_text(MANIFEST_COLUMNS, map(astuple, items)))
+    manifest = csv_text(MANIFEST_COLUMNS, map(astuple, items))
+    save_text(out_dir / MANIFEST_FILE, manifest)
     save_text(out_dir / CLASSES_FILE, csv_text(CLASSES_COLUMNS, classes))
-    save_json(out_dir / STORE_FILE, dict(meta))
+    written = {**meta, "content": content_fingerprint(out_dir, manifest, items)}
+    save_json(out_dir / STORE_FILE, written)
+    return written
+
+
+def content_fingerprint(out_dir: Path, manifest: str, items: Sequence[StoreItem]) -> str:
+    """sha256 of the manifest's text and of each item's image bytes, in manifest order."""
+    digest = hashlib.sha256(manifest.encode())
+    for item in items:
+        path = out_dir / item.image
+        try:
+            data = path.read_bytes()
+        except OSError as err:
+            raise ValueError(f"store item {item.image}: cannot read {path}: {err}") from None
+        digest.update(len(data).to_bytes(8, "little") + data)
+    return digest.hexdigest()
 
 
 # --------------------------------------------------------------------------------------------

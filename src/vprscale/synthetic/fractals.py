@@ -472,7 +472,7 @@ def generate_fractal_store(
         "n_val": n_val * conf["n_classes"],
         "conf": conf,
     }
-    write_store(out_dir, items, store)  # manifest.csv, classes.csv, then store.json last
+    store = write_store(out_dir, items, store)  # manifest.csv, classes.csv, store.json last
     logger.info(
         "fractal store: %d classes, %d train + %d val images (%.1f s)",
         conf["n_classes"],
