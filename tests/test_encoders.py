@@ -387,3 +387,16 @@ def test_a_changed_encoder_conf_reruns_that_encoder_only(enc_run):
             assert rule not in text, rule
     finally:
         write_config(work, ENC_CONFIG)
+
+
+def test_a_damaged_feature_file_names_itself(tmp_path):
+    """Issue 13.7: a truncated feature file gave h5py's error naming no file."""
+    from vprscale.encoders.encode import FeatureChunks
+    from vprscale.match.cnn import read_layer
+
+    feats = _feature_file(tmp_path / "f.h5")
+    data = feats.read_bytes()
+    feats.write_bytes(data[: len(data) // 2])
+    for read in (lambda: read_layer(feats, "conv5"), lambda: FeatureChunks(feats, ["conv5"], 4)):
+        with pytest.raises(OSError, match=r"f\.h5: cannot read this feature file .* --force "):
+            read()

@@ -449,6 +449,29 @@ def test_a_forced_retrain_trains_afresh_and_other_code_is_not_resumed(store, tmp
     assert summary["resumed_from"] is None and stale.is_file()
 
 
+def test_an_unreadable_checkpoint_is_moved_aside_and_training_starts_afresh(store, tmp_path):
+    """Issue 13.7: a truncated checkpoint.pt (neither an input nor an output) blocked training
+    with a torch error naming no file. Now it is moved aside, never deleted, with a warning."""
+    out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
+    first, _ = run(conf, store, out)
+    (out / "model.pt").unlink()
+    good = (out / "checkpoint.pt").read_bytes()
+    (out / "checkpoint.pt").write_bytes(good[: len(good) // 3])
+    for inputs in (None, {"files": "a"}):  # the library path and the pipeline's
+        again, summary = run({**conf, "iterations": 12}, store, out, inputs=inputs)
+        aside = out / "checkpoint.pt.unreadable"
+        assert summary["resumed_from"] is None and aside.read_bytes() == good[: len(good) // 3]
+        aside.unlink()
+        (out / "model.pt").unlink()
+        (out / "checkpoint.pt").write_bytes(good[: len(good) // 3])
+    # a damaged model file names itself and says how to rebuild it
+    (out / "model.pt").write_bytes(b"not a torch file")
+    with pytest.raises(
+        OSError, match=r"model\.pt: cannot read this model file \(.*\); .* --force "
+    ):
+        read_model_file(out / "model.pt")
+
+
 # ---- subprocess runs: kill and resume, DDP
 
 

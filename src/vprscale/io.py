@@ -126,3 +126,44 @@ def clear_generated(out_dir: str | os.PathLike, folders: list[str], listed_key: 
         target = out_dir / name
         if name and "/" not in name and not name.startswith(".") and target.is_dir():
             shutil.rmtree(target)
+
+
+class DamagedFileError(OSError):
+    """A results file that exists but cannot be read: damaged or incomplete."""
+
+
+def damaged(path: str | os.PathLike, what: str, err: BaseException) -> DamagedFileError:
+    """The error for ``path`` (a ``what``) that cannot be read: it names the file, the first
+    line of the reader's own message, and what to do (rebuild it with its rule)."""
+    reason = (str(err).strip().splitlines() or [""])[0]
+    return DamagedFileError(
+        f"{path}: cannot read this {what} ({type(err).__name__}: {reason}); the file is damaged "
+        f"or incomplete: rebuild it with `snakemake --cores all --force {path}` (or delete it "
+        "and rerun)"
+    )
+
+
+def open_h5(path: str | os.PathLike, what: str):
+    """``h5py.File(path, "r")``, with :func:`damaged`'s error for a file that exists but cannot
+    be opened (a truncated or overwritten HDF5 file gives h5py's low-level error otherwise)."""
+    import h5py
+
+    try:
+        return h5py.File(path, "r")
+    except OSError as err:
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"{what} not found: {path}") from None
+        raise damaged(path, what, err) from None
+
+
+def load_torch(path: str | os.PathLike, what: str) -> Any:
+    """``torch.load`` on CPU with weights only, with :func:`damaged`'s error for a file that
+    cannot be unpickled (truncated, or not a torch file)."""
+    import torch
+
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except FileNotFoundError:
+        raise FileNotFoundError(f"{what} not found: {path}") from None
+    except Exception as err:  # torch raises RuntimeError, UnpicklingError, EOFError, ...
+        raise damaged(path, what, err) from None

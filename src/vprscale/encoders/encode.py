@@ -41,7 +41,7 @@ import numpy as np
 
 from vprscale.defaults import merge_defaults
 from vprscale.encoders import METRICS, Encoder, get_encoder, load_plugin, source_layers
-from vprscale.io import atomic_path, save_npz
+from vprscale.io import atomic_path, damaged, open_h5, save_npz
 from vprscale.log import logger
 
 SPEC_KEYS = ("type", "plugin", "models", "layers")
@@ -143,12 +143,8 @@ class FeatureChunks:
     """Callable over a feature file: each call iterates its chunks ``[array per source layer]``."""
 
     def __init__(self, path: str | Path, layers: list[str], chunk_size: int):
-        import h5py
-
         self.path, self.layers, self.chunk_size = Path(path), list(layers), int(chunk_size)
-        if not self.path.is_file():
-            raise FileNotFoundError(f"feature file not found: {self.path}")
-        with h5py.File(self.path, "r") as h5:
+        with open_h5(self.path, "feature file") as h5:
             missing = [layer for layer in self.layers if layer not in h5]
             if missing:
                 raise KeyError(
@@ -161,12 +157,14 @@ class FeatureChunks:
         self.n_images = counts.pop()
 
     def __call__(self) -> Iterator[list[np.ndarray]]:
-        import h5py
-
-        with h5py.File(self.path, "r") as h5:
+        with open_h5(self.path, "feature file") as h5:
             for start in range(0, self.n_images, self.chunk_size):
                 stop = min(start + self.chunk_size, self.n_images)
-                yield [np.asarray(h5[layer][start:stop], dtype=np.float32) for layer in self.layers]
+                try:
+                    chunk = [np.asarray(h5[x][start:stop], dtype=np.float32) for x in self.layers]
+                except OSError as err:  # a data block past a truncated end
+                    raise damaged(self.path, "feature file", err) from None
+                yield chunk
 
 
 def _encoder(conf: dict) -> Encoder:

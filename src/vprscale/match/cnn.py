@@ -9,21 +9,21 @@ from pathlib import Path
 
 import numpy as np
 
+from vprscale.io import damaged, open_h5
 from vprscale.log import logger
 from vprscale.match.matchfile import Matches, match_descriptors, save_matches
 
 
 def read_layer(path: str | Path, layer: str) -> np.ndarray:
     """One layer of a feature file as float32 ``(N, ...)``; an error names the file and layer."""
-    import h5py
-
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"feature file not found: {path}")
-    with h5py.File(path, "r") as h5:
+    with open_h5(path, "feature file") as h5:
         if layer not in h5:
             raise KeyError(f"{path}: no layer {layer!r}; it has {', '.join(h5.keys())}")
-        return np.asarray(h5[layer], dtype=np.float32)
+        try:
+            return np.asarray(h5[layer], dtype=np.float32)
+        except OSError as err:  # a data block past a truncated end
+            raise damaged(path, "feature file", err) from None
 
 
 def match_row(

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from vprscale.io import atomic_path, read_image
+from vprscale.io import atomic_path, open_h5, read_image
 from vprscale.log import logger
 
 FORMAT = "vprscale-sift-1"
@@ -268,12 +268,9 @@ def open_sift(path: str | Path):
 
     Raises ``FileNotFoundError`` / ``ValueError`` naming a missing file or one of another format.
     """
-    import h5py
 
     path = Path(path)
-    if not path.is_file():
-        raise FileNotFoundError(f"SIFT descriptor file not found: {path}")
-    h5 = h5py.File(path, "r")
+    h5 = open_h5(path, "SIFT descriptor file")
     if h5.attrs.get("format") != FORMAT:
         h5.close()
         raise ValueError(f"{path}: not a SIFT descriptor file of sift_features ({FORMAT})")

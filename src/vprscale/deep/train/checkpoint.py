@@ -39,7 +39,7 @@ from vprscale.deep.train.distributed import (
     set_rng_state,
 )
 from vprscale.deep.train.outputs import RankLog, plain
-from vprscale.io import atomic_path, save_json
+from vprscale.io import DamagedFileError, atomic_path, load_torch, save_json
 
 CHECKPOINT_FORMAT = "vprscale.deep.train.checkpoint/1"
 MODEL_FORMAT = "vprscale.model/1"
@@ -84,7 +84,7 @@ def read_model_file(path: str | Path) -> tuple[dict, dict]:
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"model file not found: {path}")
-    data = torch.load(path, map_location="cpu", weights_only=True)
+    data = load_torch(path, "model file")
     if (
         not isinstance(data, dict)
         or data.get("format") != MODEL_FORMAT
@@ -254,7 +254,10 @@ def _move_stale(out: Path, conf: Mapping[str, Any], inputs: Mapping, log: RankLo
     checkpoint, inputs_file = out / "checkpoint.pt", out / INPUTS_FILE
     same_inputs = inputs_file.is_file() and json.loads(inputs_file.read_text()) == inputs
     if checkpoint.is_file():
-        saved = torch.load(checkpoint, map_location="cpu", weights_only=True)
+        saved = read_checkpoint(checkpoint, log)
+        if saved is None:
+            save_json(inputs_file, inputs)
+            return
         bad = resume_conflicts(saved.get("conf", {}), conf) + ([] if same_inputs else ["inputs"])
         if bad:
             stale = checkpoint.with_name("checkpoint.pt.stale")
@@ -318,7 +321,8 @@ def resolve_resume(
             return Resume(finished=(state_dict, meta))
         # another length: continue (or stop) from the last checkpoint
     if resume and paths["checkpoint.pt"].is_file():
-        ckpt = torch.load(paths["checkpoint.pt"], map_location="cpu", weights_only=True)
+        ckpt = read_checkpoint(paths["checkpoint.pt"], log if env.is_main else None)
+    if ckpt is not None:
         if ckpt.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{paths['checkpoint.pt']}: not a vprscale.deep.train checkpoint")
         bad = resume_conflicts(ckpt["conf"], conf) + store_conflicts(ckpt["store"], store)
@@ -348,6 +352,24 @@ def resolve_resume(
             paths[name].unlink(missing_ok=True)
     barrier(env)
     return Resume(checkpoint=None if why else ckpt)
+
+
+def read_checkpoint(path: Path, log: RankLog | None) -> dict | None:
+    """A checkpoint, or None when it cannot be read (killed while writing, disk full, a bad
+    copy): then, with ``log`` (rank 0), it is moved aside to ``checkpoint.pt.unreadable``, never
+    deleted, and the run starts afresh with a warning. It is neither an input nor an output of
+    the workflow, so nothing else would ever clear it."""
+    try:
+        return load_torch(path, "checkpoint")
+    except FileNotFoundError:  # under DDP: rank 0 moved it aside meanwhile
+        return None
+    except DamagedFileError as err:
+        if log is not None:
+            aside = path.with_name(path.name + ".unreadable")
+            path.replace(aside)
+            reason = str(err).split("; the file is")[0]
+            log.warning("%s: moved aside to %s, training afresh", reason, aside)
+        return None
 
 
 def _not_resumable(ckpt: Mapping[str, Any], conf: Mapping[str, Any]) -> str | None:
