@@ -162,3 +162,28 @@ def test_readme_lists_every_rule_script_and_function():
         smk, rule, func = listed[path.stem]
         assert func == f"{module}.{stage}", path.name
         assert f'"../scripts/{path.stem}.py"' in (RULES / smk).read_text(), (smk, path.name)
+
+
+@pytest.mark.parametrize(
+    ("section", "value", "message"),
+    [
+        ("train", {"iteration": 3}, r"config key train: unknown train config key\(s\) 'iteration'"),
+        ("train", {"iterations": 0}, r"config key train: train.iterations must be at least 1"),
+        ("train", {"batch_size": -1}, r"train.batch_size must be at least 1, got -1"),
+        ("train", {"lr": "fast"}, r"train.lr must be a number, got 'fast'"),
+        ("train", {"iterations:20": None}, r"unknown train config key\(s\) 'iterations:20'"),
+        ("curate", {"min_image": 3}, r"config key curate: unknown curation config key\(s\)"),
+        ("curate", {"size": 0}, r"config key curate: size must be at least 8, got 0"),
+        ("models", {"iterations": 0}, r"config key models.amosnet.train: train.iterations"),
+    ],
+)
+def test_train_and_curate_settings_fail_before_the_first_job(section, value, message):
+    """Issue 13.6: these were checked only inside the job, after Snakemake had deleted the
+    model.pt or store.json it was to replace."""
+    config = default_config()
+    if section == "models":
+        config["models"]["amosnet"]["train"] = value
+    else:
+        config[section] = value
+    with pytest.raises(ConfigError, match=message):
+        resolve(config)

@@ -499,6 +499,24 @@ class Plan:
         return {}
 
 
+def _check_stage_confs(config: dict) -> None:
+    """Merge ``train:`` (with each trained model's own ``models.<m>.train:``) and ``curate:``
+    here, before the first job: a bad key or value otherwise surfaced inside the job, after
+    Snakemake had already deleted the ``model.pt`` or ``store.json`` it was to replace."""
+    checks = [("curate", resolve_curate_conf, config["curate"])]
+    trained = [m for m, entry in config["models"].items() if entry.get("train_on")]
+    if trained or config["train"]:
+        checks.append(("train", merge_train_conf, config["train"]))
+    for m in trained:
+        own = config["models"][m].get("train", {})
+        checks.append((f"models.{m}.train", merge_train_conf, {**config["train"], **own}))
+    for key, merge, conf in checks:
+        try:
+            merge(conf)
+        except (ValueError, TypeError) as err:
+            raise ConfigError(f"config key {key}: {err}") from None
+
+
 def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
     """Validate ``config`` in place (filling the schema's defaults) and resolve its plan.
 
@@ -514,6 +532,7 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
                 "the dataset"
             )
         check_models(config)
+        _check_stage_confs(config)
         inputs = check_inputs(config)
         encoders = encoder_specs(config)
         plan = Plan(
