@@ -187,3 +187,23 @@ def test_train_and_curate_settings_fail_before_the_first_job(section, value, mes
         config[section] = value
     with pytest.raises(ConfigError, match=message):
         resolve(config)
+
+
+@pytest.mark.parametrize(
+    ("encoders", "message"),
+    [
+        ({"multiscale": {"levels": [0]}}, r"encoders\.multiscale: levels\[0\] must be an integer"),
+        ({"multiscale": {"levels": "abc"}}, r"encoders\.multiscale: levels must be a non-empty"),
+        ({"multiscale": {"cells": "grid"}}, r"encoders\.multiscale: cells must be one of"),
+        ({"holistic": {"whiten": -3}}, r"encoders\.holistic: whiten must be an integer >= 0"),
+        ({"holistic": {"whiten": 300}}, r"whiten 300 is more than 256, the 256 channels"),
+        ({"crosslayer": {"pca_dim": 100000}}, r"pca_dim 100000 is more than 3456"),
+        ({"ms": {"type": "multiscale", "normalise": "l3"}}, r"encoders\.ms: normalise must be"),
+    ],
+)
+def test_encoder_settings_fail_before_the_first_job(encoders, message):
+    """Issue 13.6: encoder settings that cannot run were found inside the encode jobs."""
+    config = default_config()
+    config["encoders"], config["sequence"] = encoders, {}
+    with pytest.raises(ConfigError, match=message):
+        resolve(config)

@@ -206,6 +206,16 @@ def _all_layers(network: str) -> list[str]:
     return [x.name for x in get_network_spec(network).layers if isinstance(x, Conv | FC)]
 
 
+def layer_channels(config: dict, model: str, layer: str) -> int:
+    """The channels (conv) or outputs (fc) of ``layer`` of a model's network."""
+    from vprscale.deep.nets import get_network_spec
+
+    network = model_specs(config)[model].network
+    return next(
+        x.out for x in get_network_spec(network).layers if getattr(x, "name", None) == layer
+    )
+
+
 def cnn_models(config: dict) -> list[str]:
     """The models whose features are extracted and matched (``cnn.models``, default all)."""
     names = config.get("cnn", {}).get("models")

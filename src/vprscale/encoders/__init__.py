@@ -61,6 +61,10 @@ class Encoder:
             is a fit function).
         default_layers: ``conv layers of a model -> layer labels`` the encoder runs on when the
             config names none (default: every conv layer).
+        check: optional ``(conf, channels) -> None`` that raises ``ValueError`` for a conf the
+            encoder cannot run with; ``channels`` are the channel counts of a label's source
+            layers on one model. The plan calls it for every model and label before the first
+            job, so that a bad setting stops there, naming the config key.
     """
 
     name: str
@@ -69,6 +73,7 @@ class Encoder:
     fit: FitFn | None = None
     needs_fit: Callable[[dict], bool] | None = None
     default_layers: Callable[[list[str]], list[str]] = field(default=_every_conv)
+    check: Callable[[dict, list[int]], None] | None = None
 
     def fitted(self, conf: dict) -> bool:
         if self.fit is None:
@@ -86,6 +91,7 @@ def register_encoder(
     fit: FitFn | None = None,
     needs_fit: Callable[[dict], bool] | None = None,
     default_layers: Callable[[list[str]], list[str]] | None = None,
+    check: Callable[[dict, list[int]], None] | None = None,
 ) -> Callable[[EncodeFn], EncodeFn]:
     """Register ``fn`` as encoder ``name`` (a decorator); registering a name again replaces it."""
     if not isinstance(name, str) or not name.replace("_", "").isalnum():
@@ -100,7 +106,7 @@ def register_encoder(
 
     def wrap(fn: EncodeFn) -> EncodeFn:
         kwargs = {} if default_layers is None else {"default_layers": default_layers}
-        _REGISTRY[name] = Encoder(name, fn, conf, fit, needs_fit, **kwargs)
+        _REGISTRY[name] = Encoder(name, fn, conf, fit, needs_fit, check=check, **kwargs)
         return fn
 
     return wrap
@@ -148,6 +154,23 @@ def source_layers(label: str) -> list[str]:
     if not all(parts):
         raise ValueError(f"bad layer label {label!r}: expected e.g. conv5 or conv5+conv6")
     return parts
+
+
+NORMALISE = ("none", "l2", "power_l2")
+
+
+def check_int(conf: dict, key: str, minimum: int, maximum: int | None = None, why: str = ""):
+    """Raise ``ValueError`` naming ``key`` unless ``conf[key]`` is an int in the range."""
+    value = conf[key]
+    if isinstance(value, bool) or not isinstance(value, int) or value < minimum:
+        raise ValueError(f"{key} must be an integer >= {minimum}, got {value!r}")
+    if maximum is not None and value > maximum:
+        raise ValueError(f"{key} {value} is more than {maximum}{why}")
+
+
+def check_choice(conf: dict, key: str, choices: Sequence[str]) -> None:
+    if conf[key] not in choices:
+        raise ValueError(f"{key} must be one of {', '.join(choices)}, got {conf[key]!r}")
 
 
 def normalise(x: np.ndarray, how: str) -> np.ndarray:

@@ -25,7 +25,14 @@ from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 
-from vprscale.encoders import check_maps, normalise, register_encoder
+from vprscale.encoders import (
+    NORMALISE,
+    check_choice,
+    check_int,
+    check_maps,
+    normalise,
+    register_encoder,
+)
 from vprscale.encoders.pca import StreamingPCA, project
 
 
@@ -100,6 +107,13 @@ def _last_two(convs: list[str]) -> list[str]:
     return [f"{convs[-2]}+{convs[-1]}"] if len(convs) >= 2 else []
 
 
+def _check_crosslayer(conf: dict, channels: list[int]) -> None:
+    dims = 9 * channels[0]  # a 3 x 3 neighbourhood of the first layer's maps
+    check_int(conf, "pca_dim", 1, dims, f", the {dims} dimensions of a 3 x 3 neighbourhood")
+    check_int(conf, "pca_samples", conf["pca_dim"])
+    check_choice(conf, "normalise", NORMALISE)
+
+
 @register_encoder(
     "crosslayer",
     default_conf={
@@ -112,6 +126,7 @@ def _last_two(convs: list[str]) -> list[str]:
     },
     fit=fit,
     default_layers=_last_two,
+    check=_check_crosslayer,
 )
 def crosslayer(maps: Sequence[np.ndarray], conf: dict, state: dict | None = None) -> np.ndarray:
     _check_pair(maps)

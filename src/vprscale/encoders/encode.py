@@ -83,7 +83,7 @@ def encoder_specs(config: dict) -> dict[str, EncoderSpec]:
 
     Raises ``ValueError`` naming the config key for an unknown encoder, conf key, model or metric.
     """
-    from vprscale.deep.models import cnn_models
+    from vprscale.deep.models import cnn_models, layer_channels
 
     section = config.get("encoders") or {}
     if section and "cnn" not in config.get("methods", []):
@@ -130,6 +130,16 @@ def encoder_specs(config: dict) -> dict[str, EncoderSpec]:
             layers[model] = [
                 label for label in labels if all(s in convs for s in source_layers(label))
             ]
+        if encoder.check is not None:
+            for model, labels in layers.items():
+                for label in labels:
+                    channels = [layer_channels(config, model, x) for x in source_layers(label)]
+                    try:
+                        encoder.check(conf, channels)
+                    except (ValueError, TypeError, KeyError) as err:
+                        raise ValueError(
+                            f"config key {key}: {err} (model {model}, layer {label})"
+                        ) from None
         if not any(layers.values()):
             raise ValueError(
                 f"config key {key}.layers: none of {wanted_layers} is a conv layer that is "

@@ -39,7 +39,14 @@ from collections.abc import Callable, Iterator, Sequence
 
 import numpy as np
 
-from vprscale.encoders import check_maps, normalise, register_encoder
+from vprscale.encoders import (
+    NORMALISE,
+    check_choice,
+    check_int,
+    check_maps,
+    normalise,
+    register_encoder,
+)
 from vprscale.encoders.pca import StreamingPCA, project
 
 CELLS = ("adaptive", "split", "vprbench")
@@ -104,6 +111,23 @@ def multiscale_pool(x: np.ndarray, levels: Sequence[int] = (1, 2, 3, 4), cells="
     return out.reshape(n, -1)
 
 
+def _check_multiscale(conf: dict, channels: list[int]) -> None:
+    levels = conf["levels"]
+    if not isinstance(levels, list) or not levels:
+        raise ValueError(f"levels must be a non-empty list of grid sizes S, got {levels!r}")
+    for i, s in enumerate(levels):
+        if isinstance(s, bool) or not isinstance(s, int) or s < 1:
+            raise ValueError(f"levels[{i}] must be an integer S >= 1 (S x S cells), got {s!r}")
+    check_choice(conf, "cells", CELLS)
+    check_choice(conf, "normalise", NORMALISE)
+
+
+def _check_holistic(conf: dict, channels: list[int]) -> None:
+    check_choice(conf, "pooling", ("sum", "max"))
+    check_choice(conf, "normalise", NORMALISE)
+    check_int(conf, "whiten", 0, channels[0], f", the {channels[0]} channels of the layer")
+
+
 @register_encoder(
     "multiscale",
     default_conf={
@@ -112,6 +136,7 @@ def multiscale_pool(x: np.ndarray, levels: Sequence[int] = (1, 2, 3, 4), cells="
         "normalise": "l2",
         "metric": "cosine",
     },
+    check=_check_multiscale,
 )
 def multiscale(maps: Sequence[np.ndarray], conf: dict, state: dict | None = None) -> np.ndarray:
     check_maps(maps, 1, "multiscale")
@@ -144,6 +169,7 @@ def _fit_holistic(chunks: Callable[[], Iterator[Sequence[np.ndarray]]], conf: di
     default_conf={"pooling": "sum", "whiten": 0, "normalise": "l2", "metric": "cosine"},
     fit=_fit_holistic,
     needs_fit=lambda conf: int(conf["whiten"]) > 0,
+    check=_check_holistic,
 )
 def holistic(maps: Sequence[np.ndarray], conf: dict, state: dict | None = None) -> np.ndarray:
     check_maps(maps, 1, "holistic")
