@@ -25,3 +25,20 @@ def test_unreadable_images_name_the_file(tmp_path, shared_data):
         read_image(empty)
     with pytest.raises(FileNotFoundError, match="missing.jpg"):
         read_image(tmp_path / "missing.jpg")
+
+
+def test_atomic_outputs_get_the_umask_mode_not_0600(tmp_path):
+    """Issue 13 (smaller): every atomically written output was 0600 whatever the umask."""
+    import os
+
+    from vprscale.io import save_text
+
+    old = os.umask(0o022)
+    try:
+        save_text(tmp_path / "a.txt", "x")
+        os.umask(0o077)
+        save_text(tmp_path / "b.txt", "x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "b.txt").stat().st_mode & 0o777 == 0o600

@@ -19,7 +19,9 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
 
     An interrupted or failing writer therefore never leaves a file at ``path`` that a later run
     could take as complete. The temporary name keeps the suffix so that libraries choosing a
-    format from it (numpy, OpenCV) still do.
+    format from it (numpy, OpenCV) still do. The file gets the mode a plain ``open`` would
+    give it (``0666`` less the umask), not the temporary file's private ``0600``, so others can
+    read ``results/`` on a shared machine.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -30,10 +32,27 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     tmp_path = Path(tmp)
     try:
         yield tmp_path
+        if tmp_path.exists():  # a writer may have replaced the file: set the mode on what is there
+            os.chmod(tmp_path, 0o666 & ~_umask())
         os.replace(tmp_path, path)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
+
+
+def _umask() -> int:
+    """The process's umask: read from /proc on Linux (setting it to read it back would race with
+    files other threads create meanwhile), else by setting and restoring it."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("Umask:"):
+                    return int(line.split()[1], 8)
+    except OSError:
+        pass
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
 
 
 def save_npy(path: str | os.PathLike, array: np.ndarray) -> None:
