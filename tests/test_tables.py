@@ -379,6 +379,42 @@ def test_report_without_the_run_configfile_stops_naming_it(two_runs):
     assert "snakemake --report results/report.html --configfile b.yaml" in lines[0]
 
 
+def test_report_of_tables_from_another_run_stops(two_runs):
+    """Issue 13.4: beta's table was made with methods [sad]; a report of a config with more
+    methods embedded it as that config's, with no warning."""
+    more = {**tiny("beta", 2, [1, 5]), "methods": ["sad", "seqslam_improved"]}
+    more["seqslam"] = {"sequence_length": 4}
+    (two_runs / "more.yaml").write_text(yaml.safe_dump(more))
+    proc = snakemake(
+        two_runs,
+        "--report",
+        "results/r.html",
+        "--configfile",
+        str(two_runs / "more.yaml"),
+        check=False,
+    )
+    assert proc.returncode != 0
+    lines = [x for x in (proc.stdout + proc.stderr).splitlines() if "not made by this config" in x]
+    assert len(lines) == 1, proc.stdout + proc.stderr
+    assert (
+        "results/tables/beta.csv has 1 row(s) (sad 1) where this config makes 2 row(s)" in lines[0]
+    )
+    assert not (two_runs / "results" / "r.html").exists()
+
+
+def test_rows_that_leave_a_table_are_named(two_runs):
+    """Issue 13.5: rerunning a dataset with fewer methods dropped its earlier rows silently."""
+    snakemake(two_runs, "--configfile", str(two_runs / "more.yaml"))
+    tables = two_runs / "results" / "tables"
+    assert {r["method"] for r in read_csv(tables / "beta.csv")[1]} == {"sad", "seqslam_improved"}
+    proc = snakemake(two_runs, "--configfile", str(two_runs / "b.yaml"))
+    out = proc.stdout + proc.stderr
+    assert "1 row(s) of the previous results/tables/beta.csv are not in it any more" in out, out
+    assert "method='seqslam_improved'" in out
+    assert "1 row(s) of the previous results/tables/auc.csv are not in it any more" in out
+    assert {r["method"] for r in read_csv(tables / "beta.csv")[1]} == {"sad"}
+
+
 def test_auc_is_not_a_dataset_name(tmp_path):
     (tmp_path / "config.yaml").write_text(yaml.safe_dump(tiny("auc", 1, [1])))
     proc = snakemake(tmp_path, "-n", "--configfile", str(tmp_path / "config.yaml"), check=False)

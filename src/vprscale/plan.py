@@ -20,6 +20,8 @@ Everything here is plain Python over the config dict (no Snakemake), so it is un
 
 from __future__ import annotations
 
+import csv
+from collections import Counter
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -200,6 +202,22 @@ class Plan:
             if d == dataset
             for f in self.pair_outputs("evaluation", "json", d, ref, query)
         ]
+
+    def table_mismatches(self) -> list[str]:
+        """The dataset tables on disk whose rows are not the rows this config makes (counted
+        per pair and method), each as ``"<table>: <what it has> where this config makes
+        <what>"``; e.g. a table of a run with ``--config methods=[sad]``."""
+        out = []
+        for d in self.datasets:
+            path = TABLES / f"{d}.csv"
+            if not path.is_file():
+                continue
+            made = Counter(_record_method(f) for f in self.dataset_records(d))
+            with open(path, newline="") as fh:
+                have = Counter(row.get("method", "") for row in csv.DictReader(fh))
+            if have != made:
+                out.append(f"{path} has {_counts(have)} where this config makes {_counts(made)}")
+        return out
 
     def merged_tables(self) -> list[str]:
         """The dataset tables that auc.csv merges: this config's, then every other dataset table
@@ -497,6 +515,18 @@ class Plan:
 
     def pr_figure(self) -> dict:
         return {}
+
+
+def _record_method(record: str) -> str:
+    """The method of an evaluation record's path (``.../{query}/{method}.json``, or
+    ``.../{query}/cnn/...`` and ``.../{query}/cnn+seq/...``)."""
+    rest = Path(record).parts[5:]  # results/evaluation/{dataset}/{reference}/{query}/...
+    return rest[0] if len(rest) > 1 else Path(rest[0]).stem
+
+
+def _counts(counter: Counter) -> str:
+    rows = sum(counter.values())
+    return f"{rows} row(s) (" + ", ".join(f"{m} {n}" for m, n in sorted(counter.items())) + ")"
 
 
 def _check_stage_confs(config: dict) -> None:

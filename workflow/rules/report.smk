@@ -61,7 +61,9 @@ def check_report_inputs():
     """Stop `snakemake --report` early, with a one-line message, when the report files of this
     config do not exist (Snakemake builds the report from the DAG of the config it is given, and
     a missing report file is an error): typically the results are of a run with another
-    --configfile, which the message names if results/.last_run.yaml recorded it.
+    --configfile, which the message names if results/.last_run.yaml recorded it. Also when they
+    exist but a dataset table holds other rows than this config makes (a run with other
+    --config methods, say): the report would show that other run's table as this config's.
     """
     report_file = _report_file()
     if report_file is None:
@@ -70,6 +72,13 @@ def check_report_inputs():
         f for f in PLAN.table_targets() + PLAN.figure_targets() if not Path(f).exists()
     ]
     if not missing:
+        others = PLAN.table_mismatches()
+        if others:
+            raise WorkflowError(
+                f"snakemake --report: the tables on disk were not made by this config: "
+                f"{'; '.join(others)}; run this config first (`snakemake --cores all "
+                f"{shlex.join(_config_args())}`), then make its report"
+            )
         return
     what = (
         f"snakemake --report: {len(missing)} report file(s) of this config are missing "

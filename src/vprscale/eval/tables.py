@@ -121,6 +121,46 @@ def _write_csv(path: str | Path, columns: list[str], rows: list[dict]) -> None:
             writer.writerow({c: _fmt(row.get(c, "")) for c in columns})
 
 
+def rows_file(table: str | Path) -> Path:
+    """Where the keys of a table's rows are kept between runs: ``.<stem>.rows.json`` beside it
+    (a dot file, so no table merge reads it; Snakemake deletes a job's outputs before it runs,
+    so the table itself is gone when the job that replaces it starts)."""
+    table = Path(table)
+    return table.with_name(f".{table.stem}.rows.json")
+
+
+def report_dropped_rows(table: str | Path, rows: list[dict], why: str) -> list[tuple[str, ...]]:
+    """Say, as a warning, which rows of the previous ``table`` the new ``rows`` no longer have
+    and ``why``; then keep the new rows' keys for the next run. Returns the dropped keys.
+
+    Runs of other configs add up in ``auc.csv`` only through their dataset tables: a dataset
+    rerun with fewer methods or models replaces its table, and its earlier rows leave it. That
+    is the behaviour (a table holds what its dataset's last run made); no row leaves silently.
+    """
+    keep = rows_file(table)
+    before: list[tuple[str, ...]] = []
+    if keep.is_file():
+        try:
+            before = [tuple(k) for k in json.loads(keep.read_text())]
+        except (OSError, ValueError, TypeError):
+            before = []
+    now = {_key(r) for r in rows}
+    dropped = [k for k in before if k not in now]
+    if dropped:
+        listed = "; ".join(_describe(k) for k in dropped[:10])
+        more = f"; and {len(dropped) - 10} more" if len(dropped) > 10 else ""
+        logger.warning(
+            "%d row(s) of the previous %s are not in it any more (%s): %s%s",
+            len(dropped),
+            table,
+            why,
+            listed,
+            more,
+        )
+    save_text(keep, json.dumps(sorted(now)))
+    return dropped
+
+
 def dataset_rows(records: list[str | Path], dataset: str, recall_ks: Iterable[int]) -> list[dict]:
     """Rows of one dataset's table from its evaluation records (JSON files), sorted by key.
 
@@ -173,6 +213,8 @@ def dataset_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
     dataset, recall_ks = conf["dataset"], list(conf["recall_ks"])
     rows = dataset_rows(list(inputs["records"]), dataset, recall_ks)
     _write_csv(output["table"], table_columns(recall_ks), rows)
+    why = "this run's config does not make them: its methods, models, layers or encoders differ"
+    report_dropped_rows(output["table"], rows, why)
     save_text(output["markdown"], markdown_table(dataset, rows, recall_ks))
     save_text(output["html"], html_table(dataset, rows, recall_ks))
     logger.info("wrote %d rows of %s to %s (and .md, .html)", len(rows), dataset, output["table"])
@@ -240,7 +282,10 @@ def auc_table(conf: dict, inputs: dict, output: str) -> list[dict]:
         inputs: ``tables``, the dataset tables (``results/tables/{dataset}.csv``).
         output: the merged table (``results/tables/auc.csv``).
     """
-    return merge_tables(list(inputs["tables"]), output)
+    rows = merge_tables(list(inputs["tables"]), output)
+    why = "their dataset table lost them, or was deleted from results/tables/"
+    report_dropped_rows(output, rows, why)
+    return rows
 
 
 # ---- Markdown and HTML renderings of one dataset's table ---------------------------------------
