@@ -288,3 +288,26 @@ def test_gardens_point(reference, query, minimum):
     acc = np.mean(np.abs(out["best"] - np.arange(200)) <= 2)
     print(f"Gardens Point {reference} vs {query}: SeqSLAM accuracy (+-2 frames) {acc:.3f}")
     assert acc >= minimum
+
+
+def test_degenerate_inputs_are_warned_about(tmp_path, caplog):
+    """Issue 13 (smaller): a black frame and a pair shorter than the sequence length gave
+    numbers with no warning."""
+    import logging
+
+    from conftest import write_images
+
+    from vprscale.baselines.sad import seqslam_preprocess, warn_short
+    from vprscale.datasets.index import TraverseIndex, save_index
+    from vprscale.io import write_image
+
+    paths = write_images(tmp_path / "t", 3, size=(64, 32))
+    write_image(paths[1], np.zeros((32, 64, 3), np.uint8))
+    save_index(tmp_path / "t.json", TraverseIndex.from_paths("d", "t", tmp_path, paths, "listing"))
+    conf = {"image_size": [32, 16], "patch_size": 8}
+    with caplog.at_level(logging.WARNING, logger="vprscale"):
+        seqslam_preprocess(conf, {"index": str(tmp_path / "t.json")}, str(tmp_path / "x.npy"))
+        warn_short(3, {"sequence_length": 10}, "pair d/a/b")
+    text = caplog.text
+    assert "d/t: 1 frame(s) are one constant image after preprocessing" in text and "img1" in text
+    assert "pair d/a/b: 3 queries, fewer than sequence_length 10" in text

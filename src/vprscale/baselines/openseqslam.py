@@ -77,7 +77,7 @@ from typing import Any
 
 import numpy as np
 
-from vprscale.baselines.sad import write_difference, write_preprocessed
+from vprscale.baselines.sad import warn_short, write_difference, write_preprocessed
 from vprscale.baselines.seqslam import merge_conf, read_frames, row_blocks, run_blocks
 from vprscale.log import logger
 from vprscale.match.matchfile import Matches, save_matches
@@ -539,6 +539,7 @@ def match_seqslam(conf: dict, inputs: dict, output: str, threads: int = 1):
     accepted, not recalled at any K). Confidence = ``1 - min/min2``.
     """
     D = np.load(inputs["difference"])
+    warn_short(D.shape[0], conf, inputs["difference"])
     t0 = time.perf_counter()
     result = openseqslam(D, conf, num_threads=threads)
     logger.info("OpenSeqSLAM on %s in %.2f s with %s", D.shape, time.perf_counter() - t0, conf)

@@ -46,8 +46,31 @@ def write_preprocessed(
         "preprocessing %d frames of %s/%s with %s", len(paths), index.dataset, index.traverse, conf
     )
     images = preprocess(paths, conf, num_workers=threads)
+    flat = [paths[i].name for i in range(len(images)) if np.ptp(images[i]) == 0]
+    if flat:
+        logger.warning(
+            "%s/%s: %d frame(s) are one constant image after preprocessing (black, blank or "
+            "1 x 1: they match everything equally): %s",
+            index.dataset,
+            index.traverse,
+            len(flat),
+            ", ".join(flat[:10]) + (" ..." if len(flat) > 10 else ""),
+        )
     save_npy(output, images)
     return images
+
+
+def warn_short(n_queries: int, conf: dict, what: str) -> None:
+    """Warn when a pair has fewer queries than SeqSLAM's sequence length: its sequence search has
+    no whole trajectory to score (OpenSeqSLAM leaves the first and last ds/2 unmatched)."""
+    if n_queries < conf["sequence_length"]:
+        logger.warning(
+            "%s: %d queries, fewer than sequence_length %d: the sequence search has no whole "
+            "trajectory, and its numbers say little",
+            what,
+            n_queries,
+            conf["sequence_length"],
+        )
 
 
 def write_difference(

@@ -589,7 +589,10 @@ def match_seqslam_improved(conf: dict, inputs: dict, output: str, threads: int =
     """Rule ``match_seqslam_improved``: vprscale's SeqSLAM over the SAD difference matrix of float
     z-scores. conf: the merged SeqSLAM conf; inputs: ``difference``; the sequence search runs in
     ``threads`` threads."""
+    from vprscale.baselines.sad import warn_short  # sad imports this module
+
     D = np.load(inputs["difference"])
+    warn_short(D.shape[0], conf, inputs["difference"])
     t0 = time.perf_counter()
     result = seqslam(D, conf, num_threads=threads)
     logger.info("SeqSLAM on %s in %.2f s with %s", D.shape, time.perf_counter() - t0, conf)

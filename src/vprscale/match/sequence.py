@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from vprscale.baselines import seqslam as sq
+from vprscale.baselines.sad import warn_short
 from vprscale.log import logger
 from vprscale.match.matchfile import Matches, load_matches, save_matches
 
@@ -57,6 +58,7 @@ def match_sequence(conf: dict, inputs: dict, output: str | Path, threads: int = 
             "file holds top-K results only (matching.mode: topk); use matching.mode: full"
         )
     S = matches.similarity.astype(np.float32, copy=False)
+    warn_short(S.shape[0], conf, match_file)
     if not np.isfinite(S).all():
         raise ValueError(f"{match_file}: the similarity matrix has non-finite values")
     t0 = time.perf_counter()
