@@ -180,3 +180,37 @@ def test_an_edited_webcam_image_retrains_across_separate_invocations(tmp_path):
     snakemake(work, "--cores", "2", "curate_all")
     dry = snakemake(work, "-n", "--quiet", "rules", "--cores", "2", "train_all")
     assert "train_model" in dry.stdout + dry.stderr, dry.stdout
+    # issue 13.3 end to end: a forced retrain trains from the start, not from the final checkpoint
+    snakemake(work, "--cores", "2", "train_all")
+    proc = snakemake(work, "--forcerun", "train_model", "--cores", "2", "train_all")
+    log = (work / "results/logs/train_model/amosnet.log").read_text()
+    assert "is the final checkpoint of a finished run" in log, proc.stdout + proc.stderr
+    assert "resuming" not in log
+    assert (work / "results/models/amosnet/checkpoint.pt.stale").is_file()
+
+
+def test_a_caffemodel_of_other_layer_names_fails_in_the_workflow(tmp_path):
+    """Issue 13.2 end to end: the job exited 0 with random weights labelled caffe:<file>."""
+    import numpy as np
+    from test_caffemodel import layer, net
+
+    weights = tmp_path / "mine.caffemodel"
+    blobs = [np.zeros((4, 3, 3, 3), np.float32), np.zeros(4, np.float32)]
+    weights.write_bytes(net(layer("my_conv1", "Convolution", blobs)))
+    config = {
+        "datasets": TINY_DEEP["datasets"],
+        "webcams": {},
+        "fractals": {},
+        "models": {"caf": {"network": "caffenet", "input_size": 67, "caffemodel": str(weights)}},
+        "methods": ["sad"],
+        "encoders": {},
+        "sequence": {},
+    }
+    work = tmp_path / "work"
+    write_config(work, config)
+    proc = snakemake(work, "--cores", "2", "train_all", check=False)
+    out = proc.stdout + proc.stderr
+    assert proc.returncode != 0
+    assert "models.caf.caffemodel:" in out and "has no weights for conv1, conv2" in out, out
+    assert "my_conv1" in out
+    assert not (work / "results/models/caf/model.pt").exists()
