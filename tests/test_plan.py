@@ -175,6 +175,7 @@ def test_readme_lists_every_rule_script_and_function():
         ("curate", {"min_image": 3}, r"config key curate: unknown curation config key\(s\)"),
         ("curate", {"size": 0}, r"config key curate: size must be at least 8, got 0"),
         ("models", {"iterations": 0}, r"config key models.amosnet.train: train.iterations"),
+        ("bow", {"vocabulary_size": 5000, "max_descriptors": 100}, r"max_descriptors 100 is sm"),
     ],
 )
 def test_train_and_curate_settings_fail_before_the_first_job(section, value, message):

@@ -124,6 +124,12 @@ def merge_bow_conf(conf: Mapping[str, Any] | None = None) -> dict[str, Any]:
         merged[key] = as_int(merged[key], f"bow config {key}", minimum=1)
     for key in ("kmeans_niter", "verify_top_k", "ransac_max_iters"):
         merged[key] = as_int(merged[key], f"bow config {key}", minimum=1)
+    if merged["max_descriptors"] < merged["vocabulary_size"]:
+        raise ValueError(
+            f"bow config max_descriptors {merged['max_descriptors']} is smaller than "
+            f"vocabulary_size {merged['vocabulary_size']}: k-means needs a sample of at least as "
+            "many descriptors as words"
+        )
     merged["seed"] = as_int(merged["seed"], "bow config seed", minimum=0)
     for key in ("contrast_threshold", "edge_threshold", "ransac_threshold"):
         value = as_float(merged[key], f"bow config {key}")
