@@ -150,7 +150,8 @@ def test_training_and_test_places_never_coincide():
 
 def test_an_edited_webcam_image_retrains_across_separate_invocations(tmp_path):
     """Issue 13.1 end to end: train, replace one image of a root: archive, `curate_all`, then
-    `train_all` in another invocation must retrain (it said "Nothing to be done")."""
+    `train_all` in another invocation must retrain (it said "Nothing to be done"); and 13.3: a
+    forced retrain trains afresh (it resumed the final checkpoint and trained nothing)."""
     from vprscale.synthetic.webcams import generate_webcam_archive
 
     archive = tmp_path / "archive"
@@ -169,6 +170,12 @@ def test_an_edited_webcam_image_retrains_across_separate_invocations(tmp_path):
     snakemake(work, "--cores", "2", "train_all")
     dry = snakemake(work, "-n", "--cores", "2", "train_all")
     assert "Nothing to be done" in dry.stdout + dry.stderr
+    # issue 13.3 end to end: a forced retrain trains from the start, not from the final checkpoint
+    snakemake(work, "--cores", "2", "train_all", "--forcerun", "train_model")
+    log = (work / "results/logs/train_model/amosnet.log").read_text()
+    assert "is the final checkpoint of a finished run" in log and "resuming" not in log, log
+    assert (work / "results/models/amosnet/checkpoint.pt.stale").is_file()
+    # issue 13.1: an edited image, curated in one invocation, retrains in the next
     kept = [r for r in read_table(work / "results/curated/cams/manifest.csv")]
     a = next(r for r in kept if r["split"] == "train")
     b = next(r for r in kept if r["camera"] != a["camera"])
@@ -180,13 +187,6 @@ def test_an_edited_webcam_image_retrains_across_separate_invocations(tmp_path):
     snakemake(work, "--cores", "2", "curate_all")
     dry = snakemake(work, "-n", "--quiet", "rules", "--cores", "2", "train_all")
     assert "train_model" in dry.stdout + dry.stderr, dry.stdout
-    # issue 13.3 end to end: a forced retrain trains from the start, not from the final checkpoint
-    snakemake(work, "--cores", "2", "train_all")
-    proc = snakemake(work, "--forcerun", "train_model", "--cores", "2", "train_all")
-    log = (work / "results/logs/train_model/amosnet.log").read_text()
-    assert "is the final checkpoint of a finished run" in log, proc.stdout + proc.stderr
-    assert "resuming" not in log
-    assert (work / "results/models/amosnet/checkpoint.pt.stale").is_file()
 
 
 def test_a_caffemodel_of_other_layer_names_fails_in_the_workflow(tmp_path):
