@@ -383,18 +383,13 @@ def _caffe_layers(model, name: str, num_classes: int, caffemodel, blobs: dict) -
     label (``caffe:<file>``) claims them all; fc8 is left out only when the file's has another
     class count (a model trained from these weights learns its own). Raises naming the layers
     the file lacks and the layers it has, instead of a model that is silently random-init."""
-    from vprscale.deep.nets.caffemodel import CaffeModelError
-
-    caffe_names = dict(getattr(model, "caffe_names", {}) or {})
-
-    def in_file(layer):
-        return next((k for k in (layer, caffe_names.get(layer)) if k in blobs), None)
+    from vprscale.deep.nets.caffemodel import CaffeModelError, blob_name
 
     layers = list(model.param_layers())
-    fc8 = in_file("fc8")
+    fc8 = blob_name(model, "fc8", blobs)
     if fc8 and len(blobs[fc8]) > 1 and blobs[fc8][1].size != num_classes:  # bias = class count
         layers.remove("fc8")
-    missing = [x for x in layers if in_file(x) is None]
+    missing = [x for x in layers if blob_name(model, x, blobs) is None]
     if missing:
         raise CaffeModelError(
             f"models.{name}.caffemodel: {caffemodel} has no weights for {', '.join(missing)} "

@@ -318,6 +318,14 @@ def _fit(blob: np.ndarray, shape: tuple[int, ...]) -> np.ndarray | None:
     return blob.reshape(shape) if tuple(a) == shape else None
 
 
+def blob_name(model, layer: str, blobs: dict) -> str | None:
+    """The name under which ``blobs`` (a :func:`read_caffemodel` result) holds module
+    ``layer`` of ``model``: the layer's own name or its Caffe alias (``model.caffe_names``, e.g.
+    ``fc7`` -> ``fc7_new``); None when the file has neither."""
+    alias = (getattr(model, "caffe_names", {}) or {}).get(layer)
+    return next((n for n in (layer, alias) if n is not None and n in blobs), None)
+
+
 def load_caffe_weights(model, path: str | os.PathLike, layers=None, blobs=None) -> list[str]:
     """Copy a caffemodel's weights into ``model`` by layer name; return the layers loaded.
 
@@ -349,9 +357,9 @@ def load_caffe_weights(model, path: str | os.PathLike, layers=None, blobs=None) 
                 f"{path}: cannot load layer {layer!r}: the network has no such conv/fc layer "
                 f"(its layers: {', '.join(default)})"
             )
-        names = [layer] + ([aliases[layer]] if layer in aliases else [])
-        found = next((n for n in names if n in blobs), None)
+        found = blob_name(model, layer, blobs)
         if found is None:
+            names = [layer] + ([aliases[layer]] if layer in aliases else [])
             raise CaffeModelError(
                 f"{path} has no layer {' or '.join(map(repr, names))} (needed for {layer}); "
                 f"layers with weights in the file: {', '.join(blobs)}"
