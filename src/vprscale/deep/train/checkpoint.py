@@ -249,15 +249,13 @@ def store_conflicts(saved: Mapping[str, Any], current: Mapping[str, Any]) -> lis
     return [f"store.{k}" for k in keys if saved.get(k) != current[k]]
 
 
-def _move_stale(out: Path, conf: Mapping[str, Any], inputs: Mapping, log: RankLog) -> None:
-    """The pipeline's rule: a checkpoint of other settings or other inputs is stale."""
+def _move_stale(out: Path, conf: Mapping[str, Any], inputs: Mapping, log: RankLog) -> dict | None:
+    """The pipeline's rule: a checkpoint of other settings or other inputs is stale. Returns the
+    checkpoint it read and left in place (None if none), so that it is not read twice."""
     checkpoint, inputs_file = out / "checkpoint.pt", out / INPUTS_FILE
     same_inputs = inputs_file.is_file() and json.loads(inputs_file.read_text()) == inputs
-    if checkpoint.is_file():
-        saved = read_checkpoint(checkpoint, log)
-        if saved is None:
-            save_json(inputs_file, inputs)
-            return
+    saved = read_checkpoint(checkpoint, log) if checkpoint.is_file() else None
+    if saved is not None:
         bad = resume_conflicts(saved.get("conf", {}), conf) + ([] if same_inputs else ["inputs"])
         if bad:
             stale = checkpoint.with_name("checkpoint.pt.stale")
@@ -268,7 +266,9 @@ def _move_stale(out: Path, conf: Mapping[str, Any], inputs: Mapping, log: RankLo
                 ", ".join(bad),
                 stale,
             )
+            saved = None
     save_json(inputs_file, inputs)
+    return saved
 
 
 def resolve_resume(
@@ -301,9 +301,10 @@ def resolve_resume(
     """
     log = RankLog(env.is_main)
     paths = {name: out / name for name in OUTPUT_FILES}
+    kept = None  # the checkpoint _move_stale read and left in place (rank 0)
     if inputs is not None:
         if env.is_main:
-            _move_stale(out, conf, inputs, log)
+            kept = _move_stale(out, conf, inputs, log)
         barrier(env)
     ckpt = None
     if resume and paths["model.pt"].is_file():
@@ -321,7 +322,7 @@ def resolve_resume(
             return Resume(finished=(state_dict, meta))
         # another length: continue (or stop) from the last checkpoint
     if resume and paths["checkpoint.pt"].is_file():
-        ckpt = read_checkpoint(paths["checkpoint.pt"], log if env.is_main else None)
+        ckpt = kept or read_checkpoint(paths["checkpoint.pt"], log if env.is_main else None)
     if ckpt is not None:
         if ckpt.get("format") != CHECKPOINT_FORMAT:
             raise ValueError(f"{paths['checkpoint.pt']}: not a vprscale.deep.train checkpoint")
