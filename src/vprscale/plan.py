@@ -72,6 +72,10 @@ class Plan:
     seqslam: dict
     sequence_runs: list[dict]
     evaluation: dict
+    curate_conf: dict  # curate:, merged
+    train_confs: dict[str, dict]  # trained model -> train: with its models.<m>.train:, merged
+    weights: dict[str, str]  # model -> its weights label (the tables' weights column)
+    pairs: list[tuple[str, str, str]]  # (dataset, reference, query) of every dataset
     cnn_models: list[str] = field(default_factory=list)
     model_rows: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
 
@@ -101,14 +105,6 @@ class Plan:
     def encoder_names(self) -> list[str]:
         """``none`` (a layer's flattened activations), then the configured encoders."""
         return ["none", *self.encoders]
-
-    @property
-    def pairs(self) -> list[tuple[str, str, str]]:
-        return [
-            (d, ref, query)
-            for d, dconf in self.datasets.items()
-            for ref, query in dataset_pairs(dconf)
-        ]
 
     def traverses(self) -> list[tuple[str, str]]:
         """Every (dataset, traverse) that a pair uses, once, in pair order."""
@@ -350,7 +346,7 @@ class Plan:
     # ---- deep.smk ------------------------------------------------------------------------------
     def curate(self, archive: str) -> dict:
         return {
-            "curate": resolve_curate_conf(self.config["curate"]),
+            "curate": self.curate_conf,
             "root": self.webcam_dir(archive),
             "fingerprint": self.inputs.archive_fingerprint(archive),
         }
@@ -366,14 +362,13 @@ class Plan:
         return model_conf(self.config, model)
 
     def train_model(self, model: str) -> dict:
-        train = {**self.config["train"], **self.config["models"][model].get("train", {})}
-        return {"model": self.init_model(model), "train": merge_train_conf(train)}
+        return {"model": self.init_model(model), "train": self.train_confs[model]}
 
     def extract_features(self, model: str) -> dict:
         c = self.config["cnn"]
         return {
             "model": model,
-            "weights": weights_label(self.config, model),
+            "weights": self.weights[model],
             "layers": cnn_layers(self.config, model),
             "dtype": c["feature_dtype"],
             "batch_size": c["batch_size"],
@@ -465,7 +460,7 @@ class Plan:
         ]
         return {
             "model": model,
-            "weights": weights_label(self.config, model),
+            "weights": self.weights[model],
             "rows": rows,
             "matching": self.config["matching"],
         }
@@ -479,7 +474,7 @@ class Plan:
             "network": self.models[model].network,
             "layer": layer,
             "encoder": encoder,
-            "weights": weights_label(self.config, model),
+            "weights": self.weights[model],
         }
 
     def evaluate(self, dataset: str, reference: str, query: str, method: str) -> dict:
@@ -529,22 +524,30 @@ def _counts(counter: Counter) -> str:
     return f"{rows} row(s) (" + ", ".join(f"{m} {n}" for m, n in sorted(counter.items())) + ")"
 
 
-def _check_stage_confs(config: dict) -> None:
-    """Merge ``train:`` (with each trained model's own ``models.<m>.train:``) and ``curate:``
-    here, before the first job: a bad key or value otherwise surfaced inside the job, after
-    Snakemake had already deleted the ``model.pt`` or ``store.json`` it was to replace."""
-    checks = [("curate", resolve_curate_conf, config["curate"])]
-    trained = [m for m, entry in config["models"].items() if entry.get("train_on")]
-    if trained or config["train"]:
-        checks.append(("train", merge_train_conf, config["train"]))
-    for m in trained:
-        own = config["models"][m].get("train", {})
-        checks.append((f"models.{m}.train", merge_train_conf, {**config["train"], **own}))
-    for key, merge, conf in checks:
+def _merge_stage_confs(config: dict) -> tuple[dict, dict[str, dict]]:
+    """``curate:`` and, per trained model, ``train:`` with its own ``models.<m>.train:``,
+    merged here, before the first job: a bad key or value otherwise surfaced inside the job,
+    after Snakemake had already deleted the ``model.pt`` or ``store.json`` it was to replace."""
+
+    def merged(key, merge, conf):
         try:
-            merge(conf)
+            return merge(conf)
         except (ValueError, TypeError) as err:
             raise ConfigError(f"config key {key}: {err}") from None
+
+    curate = merged("curate", resolve_curate_conf, config["curate"])
+    trained = [m for m, entry in config["models"].items() if entry.get("train_on")]
+    if trained or config["train"]:
+        merged("train", merge_train_conf, config["train"])
+    train = {
+        m: merged(
+            f"models.{m}.train",
+            merge_train_conf,
+            {**config["train"], **config["models"][m].get("train", {})},
+        )
+        for m in trained
+    }
+    return curate, train
 
 
 def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
@@ -562,7 +565,7 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
                 "the dataset"
             )
         check_models(config)
-        _check_stage_confs(config)
+        curate, train = _merge_stage_confs(config)
         inputs = check_inputs(config)
         encoders = encoder_specs(config)
         plan = Plan(
@@ -576,6 +579,14 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
             ),
             sequence_runs=sequence_runs(config, encoders),
             evaluation=merge_evaluation_conf(config["evaluation"]),
+            curate_conf=curate,
+            train_confs=train,
+            weights={m: weights_label(config, m) for m in config["models"]},
+            pairs=[
+                (d, ref, query)
+                for d, dconf in config["datasets"].items()
+                for ref, query in dataset_pairs(dconf)
+            ],
         )
     except ConfigError:
         raise
