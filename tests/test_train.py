@@ -333,7 +333,7 @@ def test_training_learns_and_writes_its_outputs(trained, store):
     assert ckpt["iteration"] == 40 and ckpt["conf"] == T.merge_conf(FAST)
     assert {"model", "optimizer", "scheduler", "rng", "epoch", "history"} <= set(ckpt)
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["checkpoint.pt", "config.yaml", "curves.png", "history.csv", "model.pt"]
+        ["checkpoint.pt", "config.yaml", "curves.png", "history.csv", "model.pt", "places.csv"]
     )
     # a finished run is not redone: its summary comes back and its weights are loaded
     again = TinyNet()
@@ -592,7 +592,7 @@ def test_ddp_world_size_2_equals_single_process(store, tmp_path):
     _finish(one)
     assert json.loads((audit / "rank1.json").read_text()) == []  # rank 1 wrote nothing
     assert sorted(p.name for p in ddp.iterdir()) == sorted(
-        ["checkpoint.pt", "config.yaml", "curves.png", "history.csv", "model.pt"]
+        ["checkpoint.pt", "config.yaml", "curves.png", "history.csv", "model.pt", "places.csv"]
     )
     final, final_meta = read_model_file(ddp / "model.pt")
     assert final_meta["summary"]["world_size"] == 2

@@ -46,6 +46,7 @@ from vprscale.deep.models import (
     model_specs,
     weights_label,
 )
+from vprscale.deep.scaling import expand_scaling, scaling_models
 from vprscale.deep.train import merge_conf as merge_train_conf
 from vprscale.encoders.encode import EncoderSpec, cnn_rows, encoder_specs
 from vprscale.eval.evaluate import merge_conf as merge_evaluation_conf
@@ -78,6 +79,9 @@ class Plan:
     pairs: list[tuple[str, str, str]]  # (dataset, reference, query) of every dataset
     cnn_models: list[str] = field(default_factory=list)
     model_rows: dict[str, list[tuple[str, str]]] = field(default_factory=dict)
+    extract_layers: dict[str, list[str]] = field(default_factory=dict)  # model -> layers
+    subsets: dict[str, dict] = field(default_factory=dict)  # scaling: store -> its conf
+    scaling: dict[str, dict] = field(default_factory=dict)  # scaling: model -> its point
 
     # ---- the config's lists ------------------------------------------------------------------
     @property
@@ -162,6 +166,18 @@ class Plan:
         if name in self.fractals:
             return f"resources/fractals/{name}/store.json"
         return f"results/curated/{name}/store.json"
+
+    def holdout_file(self, name: str) -> str | None:
+        """The held-out places a model trained on store ``name`` is validated on: the manifest
+        of a generated webcam archive with ``holdout_cameras`` > 0, else None."""
+        if name in self.subsets:
+            name = self.subsets[name]["archive"]
+        archive = self.webcams.get(name)
+        if not archive or archive.get("kind") != "synthetic_webcams":
+            return None
+        if not (archive.get("generate") or {}).get("holdout_cameras"):
+            return None
+        return f"resources/webcams/{name}/manifest.json"
 
     def descriptor_file(self, dataset, traverse, model, encoder, reference) -> str:
         """What a cnn row of a traverse is matched from: the feature file (encoder none) or the
@@ -289,12 +305,23 @@ class Plan:
             out += [f"results/figures/{d}/encoders.png" for d in self.datasets]
         return out
 
+    def scaling_targets(self) -> list[str]:
+        """The scaling study's table and figure, when ``scaling:`` names a model."""
+        if not self.scaling:
+            return []
+        return [
+            "results/tables/scaling.csv",
+            "results/tables/scaling.md",
+            "results/figures/scaling.png",
+        ]
+
     def final_targets(self) -> list[str]:
         return (
             self.table_targets()
             + self.figure_targets()
             + self.dataset_targets()
             + self.curated_targets()
+            + self.scaling_targets()
         )
 
     # ---- each rule's conf: datasets.smk --------------------------------------------------------
@@ -361,6 +388,12 @@ class Plan:
         """What a model's initial weights depend on (the resolved ``models:`` entry)."""
         return model_conf(self.config, model)
 
+    def subset_store(self, subset: str) -> dict:
+        return dict(self.subsets[subset])
+
+    def scaling_table(self) -> dict:
+        return {"points": self.scaling, "rows": self.config["scaling"].get("rows", [])}
+
     def train_model(self, model: str) -> dict:
         return {"model": self.init_model(model), "train": self.train_confs[model]}
 
@@ -369,20 +402,22 @@ class Plan:
         return {
             "model": model,
             "weights": self.weights[model],
-            "layers": cnn_layers(self.config, model),
+            "layers": self.extract_layers[model],
             "dtype": c["feature_dtype"],
             "batch_size": c["batch_size"],
             "channels_last": c["channels_last"],
         }
 
     def model_init_inputs(self, model: str) -> dict:
-        """What a model's initial weights are read from: a caffemodel, another model, or nothing."""
+        """What a model's initial weights are read from: a caffemodel, another model, or nothing;
+        and its mean image (``mean_file``), if any."""
         spec = self.models[model]
+        mean = {"mean": spec.mean_file} if spec.mean_file else {}
         if spec.caffemodel:
-            return {"caffemodel": str(caffemodel_path(spec.caffemodel))}
+            return {"caffemodel": str(caffemodel_path(spec.caffemodel)), **mean}
         if spec.init_from:
-            return {"init": f"results/models/{spec.init_from}/model.pt"}
-        return {}
+            return {"init": f"results/models/{spec.init_from}/model.pt", **mean}
+        return mean
 
     # ---- baselines.smk -------------------------------------------------------------------------
     def seqslam_preprocess(self) -> dict:
@@ -564,7 +599,8 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
                 "table of all datasets (results/tables/{dataset}.csv is one dataset's); rename "
                 "the dataset"
             )
-        check_models(config)
+        subsets = expand_scaling(config)
+        check_models(config, set(subsets))
         curate, train = _merge_stage_confs(config)
         inputs = check_inputs(config)
         encoders = encoder_specs(config)
@@ -592,6 +628,48 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
         raise
     except ValueError as err:
         raise ConfigError(str(err)) from None
+    plan.subsets = subsets
+    points = scaling_models(config)
     plan.cnn_models = cnn_models(config) if "cnn" in plan.methods else []
+    if plan.cnn_models:
+        plan.cnn_models += [m for m in points if m not in plan.cnn_models]
     plan.model_rows = {m: cnn_rows(config, m, encoders) for m in plan.cnn_models}
+    plan.extract_layers = {m: cnn_layers(config, m) for m in plan.cnn_models}
+    try:
+        _restrict_scaling_rows(plan, points)
+    except ValueError as err:
+        raise ConfigError(str(err)) from None
     return plan
+
+
+def _restrict_scaling_rows(plan: Plan, points: dict[str, dict]) -> None:
+    """The scaling study's models get ``scaling.rows`` only (their layers extracted, their
+    encoders run), and their points (``plan.scaling``) what the table needs."""
+    sc = plan.config.get("scaling") or {}
+    wanted = [(r["layer"], r["encoder"]) for r in sc.get("rows", [])]
+    for model, point in points.items():
+        spec = plan.models[model]
+        plan.scaling[model] = {
+            **point,
+            "weights": plan.weights[model],
+            "iterations": plan.train_confs[model]["iterations"],
+            "place_layer": plan.train_confs[model]["place_layer"],
+        }
+        if model not in plan.model_rows:
+            continue
+        rows = plan.model_rows[model]
+        missing = [r for r in wanted if r not in rows]
+        if missing:
+            layer, encoder = missing[0]
+            raise ValueError(
+                f"config key scaling.rows: ({layer}, {encoder}) is not a cnn row of "
+                f"{spec.network} (its rows: {', '.join(f'{a}/{b}' for a, b in rows)})"
+            )
+        plan.model_rows[model] = wanted
+        for name, enc in plan.encoders.items():
+            labels = [layer for layer, e in wanted if e == name]
+            if model in enc.layers:
+                enc.layers[model] = labels
+        plan.extract_layers[model] = [
+            x for x in plan.extract_layers[model] if any(x in lab.split("+") for lab, _ in wanted)
+        ]

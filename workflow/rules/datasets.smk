@@ -64,6 +64,7 @@ rule generate_webcams:
         "results/benchmarks/generate_webcams/{archive}.tsv"
     wildcard_constraints:
         archive=alternatives(PLAN.generated_webcams()),
+    threads: workflow.cores
     params:
         conf=stage_conf("generate_webcams"),
     script:

@@ -17,7 +17,23 @@ def model_init_inputs(wildcards):
 
 def train_inputs(wildcards):
     spec = PLAN.models[wildcards.model]
-    return {"store": PLAN.store_file(spec.train_on), **model_init_inputs(wildcards)}
+    holdout = PLAN.holdout_file(spec.train_on)
+    return {
+        "store": PLAN.store_file(spec.train_on),
+        **({"holdout": holdout} if holdout else {}),
+        **model_init_inputs(wildcards),
+    }
+
+
+def scaling_inputs(wildcards):
+    points = list(PLAN.scaling)
+    inputs = {
+        "places": [f"results/models/{m}/places.csv" for m in points],
+        "stores": [PLAN.store_file(PLAN.models[m].train_on) for m in points],
+    }
+    if PLAN.cnn_models:
+        inputs["table"] = "results/tables/auc.csv"
+    return inputs
 
 
 rule curate_all:
@@ -51,6 +67,50 @@ rule curate:
         conf=stage_conf("curate"),
     script:
         "../scripts/curate.py"
+
+
+# The scaling study's stores: a curated store restricted to a seeded, nested subset of its
+# cameras (images hard-linked), one per scaling.cameras count.
+rule subset_store:
+    input:
+        store=lambda w: PLAN.store_file(PLAN.subsets[w.subset]["archive"]),
+    output:
+        "results/curated/{subset}/store.json",
+    log:
+        "results/logs/subset_store/{subset}.log",
+    wildcard_constraints:
+        subset=alternatives(PLAN.subsets),
+    params:
+        conf=stage_conf("subset_store"),
+    script:
+        "../scripts/subset_store.py"
+
+
+# The scaling study's table and figure: held-out places and benchmark auc against the number
+# of training cameras, at one recipe and budget.
+rule scaling_table:
+    input:
+        unpack(scaling_inputs),
+    output:
+        csv="results/tables/scaling.csv",
+        md=report(
+            "results/tables/scaling.md",
+            caption="../report/scaling.rst",
+            category="Scaling",
+            labels={"format": "Markdown"},
+        ),
+        figure=report(
+            "results/figures/scaling.png",
+            caption="../report/scaling.rst",
+            category="Scaling",
+            labels={"format": "figure"},
+        ),
+    log:
+        "results/logs/scaling_table.log",
+    params:
+        conf=stage_conf("scaling_table"),
+    script:
+        "../scripts/scaling_table.py"
 
 
 # FractalDB-style classes of iterated-function-system fractals, written as a curated store.
@@ -102,6 +162,7 @@ rule train_model:
     output:
         model="results/models/{model}/model.pt",
         history="results/models/{model}/history.csv",
+        places="results/models/{model}/places.csv",
         curves=report(
             "results/models/{model}/curves.png",
             caption="../report/curves.rst",

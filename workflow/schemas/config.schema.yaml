@@ -129,6 +129,32 @@ properties:
           v_max, v_step, match_window).
         type: object
         default: {}
+  scaling:
+    description: >
+      The scaling study (the paper's claim, measured): a trained model's recipe retrained on
+      nested subsets of its webcam archive's cameras at one fixed budget (models
+      <model>_c<K>, stores <archive>_c<K>; <model>_call on every camera), each evaluated on its
+      held-out places and, at the rows given, on every pair; results/tables/scaling.csv/.md
+      and results/figures/scaling.png. Empty = no study.
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      model: {description: The trained model (train_on a webcams archive) whose recipe is rerun., type: string}
+      cameras: {description: Camera counts of the subsets (each below the archive's count)., type: array, items: {type: integer, minimum: 2}, default: []}
+      seed: {description: Seed of the nested camera subsets., type: integer, minimum: 0, default: 0}
+      train: {description: "The fixed budget: train settings over the model's merged train conf (e.g. iterations).", type: object, default: {}}
+      rows:
+        description: The cnn rows each scaling model is evaluated at on every pair (layer label, encoder).
+        type: array
+        default: [{layer: conv5, encoder: multiscale}]
+        items:
+          type: object
+          additionalProperties: false
+          required: [layer, encoder]
+          properties:
+            layer: {type: string}
+            encoder: {type: string}
   methods:
     description: >
       Place recognition methods to run on every pair of every dataset: seqslam (OpenSeqSLAM
@@ -295,6 +321,8 @@ definitions:
       init_layers: {description: Layers copied from init_from., type: array, items: {type: string}, default: []}
       train_on: {description: "A webcam archive (webcams:, curated first) or a fractal store (fractals:) to train on; null = not trained.", type: [string, "null"], default: null}
       train: {description: "This model's training settings, merged over the shared train: section.", type: object, default: {}}
+      mean_file: {description: "A mean image subtracted instead of the network's per-channel mean: a (3, 256, 256) B, G, R .npy (the authors' amosnet_mean.npy for AMOSNet/HybridNet caffemodels) or a .binaryproto; cropped like the image. null = the per-channel mean.", type: [string, "null"], default: null}
+      input_norm: {description: "Per-image front end before Caffe's mean subtraction, the same for training, references and queries (vprscale.deep.nets.preprocess.normalise_input): none (Caffe's), standardise, histeq (grey histogram equalisation), clahe (on L*) or lcn (local contrast normalisation of the grey image).", enum: [none, standardise, histeq, clahe, lcn], default: none}
   webcam_archive:
     type: object
     additionalProperties: false
@@ -357,3 +385,4 @@ definitions:
       black_fraction: {description: Share of pitch-black frames (for curation to remove)., type: number, minimum: 0, maximum: 1, default: 0.05}
       corrupt_fraction: {description: Share of truncated or garbage files., type: number, minimum: 0, maximum: 1, default: 0.04}
       jpeg_quality: {description: JPEG quality of the written images., type: integer, minimum: 1, maximum: 100, default: 90}
+      holdout_cameras: {description: "Held-out places: cameras that are no class of training, each captured once in day (the reference), dusk, night, winter and fog, for the place validation of training (vprscale.deep.train.places); 0 = none.", type: integer, minimum: 0, maximum: 40000, default: 0}

@@ -30,6 +30,23 @@ from vprscale.io import atomic_path, read_image
 from vprscale.log import logger
 
 
+def mean_for(meta: dict, resize: int):
+    """The mean a model file's images are preprocessed with: its ``mean`` image (resized to
+    ``resize`` if the crop is not Caffe's 227 of 256), else None (the network's per-channel
+    mean)."""
+    mean = meta.get("mean")
+    if mean is None:
+        return None
+    mean = np.asarray(mean, dtype=np.float32)
+    if mean.shape[1:] != (resize, resize):
+        import cv2
+
+        mean = np.stack(
+            [cv2.resize(c, (resize, resize), interpolation=cv2.INTER_AREA) for c in mean]
+        )
+    return mean
+
+
 def extract_features(
     conf: dict, inputs: dict, output: str, threads: int = 1
 ) -> dict[str, tuple[int, ...]]:
@@ -63,6 +80,8 @@ def extract_features(
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     resize = resize_for(int(meta["input_size"]))
+    norm = meta.get("input_norm", "none")
+    mean = mean_for(meta, resize)
     logger.info(
         "extracting %s of %s (%s, weights %s) for %d frames of %s/%s, batch %d, %s",
         ", ".join(layers),
@@ -86,7 +105,9 @@ def extract_features(
         for start in range(0, len(paths), batch_size):
             chunk = paths[start : start + batch_size]
             images = list(pool.map(read_image, chunk))
-            batch = preprocess_batch(images, network, input_size=meta["input_size"], resize=resize)
+            batch = preprocess_batch(
+                images, network, input_size=meta["input_size"], mean=mean, resize=resize, norm=norm
+            )
             if channels_last:
                 batch = batch.contiguous(memory_format=torch.channels_last)
             with torch.inference_mode():

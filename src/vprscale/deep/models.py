@@ -29,6 +29,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from vprscale.datasets.registry import Download
 from vprscale.log import logger
 
@@ -73,6 +75,8 @@ class ModelSpec:
     init_from: str | None = None
     init_layers: tuple[str, ...] = ()
     train_on: str | None = None
+    input_norm: str = "none"
+    mean_file: str | None = None
 
     @property
     def trained(self) -> bool:
@@ -91,6 +95,8 @@ def model_spec(name: str, conf: dict) -> ModelSpec:
         init_from=conf.get("init_from"),
         init_layers=tuple(conf.get("init_layers") or ()),
         train_on=conf.get("train_on"),
+        input_norm=conf.get("input_norm", "none"),
+        mean_file=conf.get("mean_file"),
     )
 
 
@@ -124,12 +130,14 @@ def weights_label(config: dict, name: str, _seen: tuple[str, ...] = ()) -> str:
     return step if base == "random-init" else f"{base}+{step}"
 
 
-def check_models(config: dict) -> None:
-    """Semantic checks of the ``models`` and ``cnn`` sections; raise ValueError naming the key."""
+def check_models(config: dict, subsets: set[str] | frozenset[str] = frozenset()) -> None:
+    """Semantic checks of the ``models`` and ``cnn`` sections; raise ValueError naming the key.
+    ``subsets``: the scaling study's subset stores, which models may be trained on too."""
     from vprscale.deep.nets import NETWORKS, network_layers
+    from vprscale.deep.nets.preprocess import INPUT_NORMS
 
     specs = model_specs(config)
-    stores = set(config.get("webcams", {})) | set(config.get("fractals", {}))
+    stores = set(config.get("webcams", {})) | set(config.get("fractals", {})) | set(subsets)
     for name, spec in specs.items():
         key = f"models.{name}"
         if spec.network not in NETWORKS:
@@ -139,6 +147,16 @@ def check_models(config: dict) -> None:
             )
         if spec.caffemodel and spec.init_from:
             raise ValueError(f"config key {key}: give caffemodel or init_from, not both")
+        if spec.mean_file is not None and not Path(spec.mean_file).is_file():
+            raise ValueError(
+                f"config key {key}.mean_file: {spec.mean_file!r} is not an existing file (a "
+                "(3, 256, 256) B, G, R .npy mean image or a .binaryproto mean file)"
+            )
+        if spec.input_norm not in INPUT_NORMS:
+            raise ValueError(
+                f"config key {key}.input_norm: {spec.input_norm!r}; expected one of "
+                f"{', '.join(INPUT_NORMS)}"
+            )
         if spec.caffemodel and spec.init != "caffe":
             raise ValueError(
                 f"config key {key}.init: a caffemodel's weights expect Caffe's input (init: caffe)"
@@ -261,7 +279,36 @@ def model_conf(config: dict, name: str) -> dict:
         "init_from": spec.init_from,
         "init_layers": list(spec.init_layers),
         "weights": weights_label(config, name),
+        # only when set, so that the confs (and cached models) of the default front end stay
+        **({"input_norm": spec.input_norm} if spec.input_norm != "none" else {}),
+        **({"mean_file": spec.mean_file} if spec.mean_file else {}),
     }
+
+
+def read_mean_file(path: str | Path) -> np.ndarray:
+    """A mean image for the preprocessing: a ``.npy`` (3, 256, 256) or (1, 3, 256, 256) B, G, R
+    array (the authors' ``amosnet_mean.npy``) or a Caffe ``.binaryproto`` mean file, as float32
+    (3, 256, 256); ``ValueError`` naming the file and the shape found otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"mean file not found: {path}")
+    if path.suffix == ".binaryproto":
+        from vprscale.deep.nets.caffemodel import read_blobproto
+
+        mean = np.asarray(read_blobproto(path))
+    else:
+        try:
+            mean = np.load(path, allow_pickle=False)
+        except ValueError as err:
+            raise ValueError(f"{path}: not a NumPy .npy mean image ({err})") from None
+    if mean.ndim == 4 and mean.shape[0] == 1:
+        mean = mean[0]
+    if mean.shape != (3, 256, 256) or not np.isfinite(mean).all():
+        raise ValueError(
+            f"{path}: a mean image must be a finite (3, 256, 256) B, G, R array, got shape "
+            f"{mean.shape}"
+        )
+    return mean.astype(np.float32)
 
 
 def model_meta(conf: dict, num_classes: int) -> dict:
@@ -274,6 +321,7 @@ def model_meta(conf: dict, num_classes: int) -> dict:
         "input_size": spec.input_size,
         "input_scale": float(model_input_scale(spec)),
         "weights": conf["weights"],
+        **({"input_norm": spec.input_norm} if spec.input_norm != "none" else {}),
     }
 
 
@@ -401,6 +449,24 @@ def _caffe_layers(model, name: str, num_classes: int, caffemodel, blobs: dict) -
     return layers
 
 
+def mean_meta(mean_file: str | Path | None, name: str) -> dict:
+    """``{"mean": (3, 256, 256) float32 tensor}`` of a model's ``mean_file`` for its model file's
+    meta (the extraction subtracts it, cropped like the image), or ``{}``: the network's
+    per-channel mean, the fallback."""
+    if mean_file is None:
+        return {}
+    import torch
+
+    mean = read_mean_file(mean_file)
+    logger.info(
+        "model %s: mean image %s (per-channel B, G, R %s)",
+        name,
+        mean_file,
+        ", ".join(f"{v:.1f}" for v in mean.mean(axis=(1, 2))),
+    )
+    return {"mean": torch.from_numpy(mean)}
+
+
 # ---- the rules ----------------------------------------------------------------------------------
 def init_model(conf: dict, inputs: dict, output: str) -> dict:
     """Rule ``init_model``: the model file of a model that is not trained (a control, or
@@ -415,7 +481,7 @@ def init_model(conf: dict, inputs: dict, output: str) -> dict:
 
     model = initial_model(conf, None, inputs.get("init"), inputs.get("caffemodel"))
     n = model.fc8.out_features
-    meta = model_meta(conf, n)
+    meta = {**model_meta(conf, n), **mean_meta(inputs.get("mean"), conf["model"])}
     logger.info(
         "model %s: %s, %d classes, weights %s", conf["model"], meta["network"], n, meta["weights"]
     )

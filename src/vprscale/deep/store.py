@@ -267,3 +267,62 @@ def read_store(store_dir: str | Path) -> CuratedStore:
                 f"{meta.get(f'n_{split}')}"
             )
     return CuratedStore(root, size, n_classes, cameras, tuple(rows), meta)
+
+
+# --------------------------------------------------------------------------------------------
+# subsets (the scaling study)
+
+
+def subset_cameras(store: CuratedStore, n_cameras: int, seed: int = 0) -> list[str]:
+    """The first ``n_cameras`` cameras of a seeded permutation of ``store``'s classes: a smaller
+    count's cameras are always among a larger count's (nested subsets), in class order."""
+    import numpy as np
+
+    n = as_int(n_cameras, "n_cameras", minimum=1)
+    if n > store.n_classes:
+        raise ValueError(
+            f"a subset of {n} cameras of {store.root}, which has {store.n_classes} classes"
+        )
+    order = np.random.default_rng([seed, 1024]).permutation(store.n_classes)[:n]
+    return [store.cameras[k] for k in sorted(int(k) for k in order)]
+
+
+def write_subset_store(
+    store: CuratedStore, cameras: Sequence[str], out_dir: str | Path, extra: Mapping | None = None
+) -> dict:
+    """A store of ``cameras`` of ``store`` only (their train and val images, classes re-indexed
+    in class order), its images hard-linked from ``store`` (copied where links fail); written
+    like every store, ``store.json`` last. Returns what ``store.json`` holds."""
+    out_dir = Path(out_dir)
+    keep = set(cameras)
+    missing = sorted(keep - set(store.cameras))
+    if missing:
+        raise ValueError(f"{store.root} has no camera {', '.join(missing)}")
+    clear_store(out_dir)
+    new_index = {c: k for k, c in enumerate(c for c in store.cameras if c in keep)}
+    items = []
+    for row in store.rows:
+        if row.camera not in keep:
+            continue
+        target = out_dir / row.image
+        target.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            target.unlink(missing_ok=True)
+            target.hardlink_to(store.root / row.image)
+        except OSError:
+            shutil.copyfile(store.root / row.image, target)
+        items.append(
+            StoreItem(
+                row.image, row.camera, new_index[row.camera], row.split, row.source, row.timestamp
+            )
+        )
+    meta = {
+        "kind": STORE_KIND,
+        "size": store.size,
+        "n_classes": len(new_index),
+        "n_train": sum(i.split == "train" for i in items),
+        "n_val": sum(i.split == "val" for i in items),
+        "subset_of": str(store.root),
+        **(extra or {}),
+    }
+    return write_store(out_dir, items, meta)

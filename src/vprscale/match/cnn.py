@@ -68,7 +68,7 @@ def match_row(
     return matches
 
 
-def match_cnn(conf: dict, inputs: dict[str, str], output: list[str]) -> None:
+def match_cnn(conf: dict, inputs: dict[str, str], output: str | list[str]) -> None:
     """Rule ``match_cnn_<group>``: :func:`match_row` for every row of one model and pair, in one
     process.
 
@@ -77,6 +77,7 @@ def match_cnn(conf: dict, inputs: dict[str, str], output: list[str]) -> None:
     ``query_<encoder>`` and ``reference_<encoder>`` of every encoder of the rows.
     """
     rows = conf["rows"]
+    output = [output] if isinstance(output, str) else list(output)  # one row: a single file
     if len(rows) != len(output):
         raise ValueError(f"{len(rows)} rows but {len(output)} match files")
     for row, out in zip(rows, output, strict=True):

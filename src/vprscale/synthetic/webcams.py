@@ -6,6 +6,9 @@ import calendar
 import dataclasses
 import math
 import re
+import shutil
+import time
+from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -29,6 +32,7 @@ DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "black_fraction": 0.05,
     "corrupt_fraction": 0.04,
     "jpeg_quality": 90,
+    "holdout_cameras": 0,
 }
 # The webcams' scenes are other places than the route benchmark's: each camera's world is drawn
 # from a seed in [2**31, 2**32), and route worlds from seeds below 2**31 (the route generator's
@@ -41,6 +45,10 @@ TWILIGHT_H = 0.75
 FOG_PROBABILITY = 0.08
 RAIN_PROBABILITY = 0.1
 MAX_SHAKE_PX = 1.5
+# Held-out places (never a class of training): one capture per condition, day the reference.
+HOLDOUT_CONDITIONS = ("day", "dusk", "night", "winter", "fog")
+HOLDOUT_DIR = ".holdout"  # hidden: curation skips hidden folders, so never a class
+HOLDOUT_STREAM = 7_000_001  # their generators' stream, apart from the training cameras' 1 + k
 _MONTH = re.compile(r"^(\d{4})-(\d{2})$")
 
 
@@ -50,7 +58,7 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     Raises ``ValueError`` naming any unknown key or a bad value.
     """
     resolved = merge_defaults(DEFAULT_WEBCAM_CONF, conf, "webcam archive")
-    for key in ("seed", "n_cameras", "images_per_camera", "jpeg_quality"):
+    for key in ("seed", "n_cameras", "images_per_camera", "jpeg_quality", "holdout_cameras"):
         resolved[key] = as_int(resolved[key], key)
     for key in ("black_fraction", "corrupt_fraction"):
         resolved[key] = as_float(resolved[key], key)
@@ -62,6 +70,12 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
         raise ValueError(f"seed must be non-negative, got {resolved['seed']}")
     if resolved["n_cameras"] < 1 or resolved["images_per_camera"] < 1:
         raise ValueError("n_cameras and images_per_camera must be at least 1")
+    if not 0 <= resolved["holdout_cameras"] <= 40000:
+        raise ValueError(
+            f"holdout_cameras must lie in [0, 40000], got {resolved['holdout_cameras']}"
+        )
+    if resolved["n_cameras"] >= 40000:
+        raise ValueError(f"n_cameras must be below 40000, got {resolved['n_cameras']}")
     if not 1 <= resolved["jpeg_quality"] <= 100:
         raise ValueError(f"jpeg_quality must lie in [1, 100], got {resolved['jpeg_quality']}")
     size = resolved["image_size"]
@@ -137,7 +151,43 @@ def _garbage_bytes(rng: np.random.Generator) -> bytes:
             return data.tobytes()
 
 
-def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) -> dict[str, Any]:
+def _camera_world(cam_rng: np.random.Generator, width: int) -> tuple[World, Camera]:
+    """A fixed camera's world and pose, drawn from its own generator (in this order: the
+    position along the street, the world seed, then lateral offset, height, focal length,
+    horizon and aim)."""
+    s = float(cam_rng.uniform(20.0, 80.0))
+    world = World.generate(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)), s)
+    pose = Camera(
+        s=s,
+        lateral=float(cam_rng.uniform(-5.0, 5.0)),
+        height=float(cam_rng.uniform(1.8, 7.0)),
+        focal_scale=float(cam_rng.uniform(0.7, 1.3)),
+        horizon=float(cam_rng.uniform(0.3, 0.5)),
+        yaw_px=float(cam_rng.uniform(-0.2, 0.2) * width),
+    )
+    return world, pose
+
+
+def _render_capture(
+    world: World,
+    pose: Camera,
+    condition_name: str,
+    image_rng: np.random.Generator,
+    size: tuple[int, int],
+) -> np.ndarray:
+    """One capture of a fixed camera: its own transients and a shake of up to 1.5 px."""
+    condition = get_condition(condition_name)
+    variation = Variation.generate(image_rng, world, condition, (pose.s, pose.s), 0.0)
+    shake = np.clip(image_rng.normal(0.0, 0.6, 2), -MAX_SHAKE_PX, MAX_SHAKE_PX)
+    camera = dataclasses.replace(
+        pose, pitch_px=float(shake[0]), yaw_px=pose.yaw_px + float(shake[1])
+    )
+    return Renderer(world, condition, variation, size).render(camera, 0.0, image_rng)
+
+
+def generate_webcam_archive(
+    conf: dict[str, Any] | None, out_dir: str | Path, workers: int = 1
+) -> dict[str, Any]:
     """Render an AMOS-style archive of fixed outdoor webcams; return its manifest (also written).
 
     Each camera watches one static procedural street (its own world seed and pose: position,
@@ -153,9 +203,19 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
     are corrupt, half ``truncated`` (a real JPEG cut part-way; decoders fail or return a partly
     grey image) and half ``garbage`` (random bytes or zero-length, which never decode).
 
+    Held-out places (``holdout_cameras``, default 0): other fixed cameras (ids 40000-79999, so
+    never a training camera), each captured once in every condition of
+    :data:`HOLDOUT_CONDITIONS` (day, the reference, then dusk, night, winter and fog), for the
+    place validation of training (:mod:`vprscale.deep.train.places`). They lie in the hidden
+    folder ``.holdout/``, which curation skips, so they never become a class.
+
+    Cameras are rendered by ``workers`` processes (each camera's images are a function of the
+    seed and its number only, so the archive is the same for any number of workers); the log
+    states the rendering throughput.
+
     Configuration (merged over :data:`DEFAULT_WEBCAM_CONF`): ``seed``, ``n_cameras``,
     ``images_per_camera``, ``image_size`` ``[width, height]``, ``months`` (``"YYYY-MM"``),
-    ``black_fraction``, ``corrupt_fraction``, ``jpeg_quality``.
+    ``black_fraction``, ``corrupt_fraction``, ``jpeg_quality``, ``holdout_cameras``.
 
     Layout written under ``out_dir``::
 
@@ -163,13 +223,15 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
         manifest.json                       written last: kind "synthetic_webcams", seed, and
                                             per camera its images sorted by time, each
                                             {file (relative to out_dir), timestamp (ISO 8601),
-                                            condition, defect: null|black|truncated|garbage}
+                                            condition, defect: null|black|truncated|garbage};
+                                            with holdout_cameras, "holdout": per held-out
+                                            camera [{file, condition}]
+        .holdout/{camera_id}/{condition}.jpg
     """
     conf = resolve_webcam_conf(conf)
     out_dir = Path(out_dir)
     logger.info("synthetic webcam archive -> %s with config %s", out_dir, conf)
     seed, n_cameras, per_camera = conf["seed"], conf["n_cameras"], conf["images_per_camera"]
-    width, height = conf["image_size"]
     rng = np.random.default_rng([seed, 2014])
     ids = sorted(int(i) for i in rng.choice(np.arange(1, 40000), n_cameras, replace=False))
     total = n_cameras * per_camera
@@ -180,67 +242,142 @@ def generate_webcam_archive(conf: dict[str, Any] | None, out_dir: str | Path) ->
     n_truncated = (n_corrupt + 1) // 2
     defects.update({int(i): "truncated" for i in picked[n_black : n_black + n_truncated]})
     defects.update({int(i): "garbage" for i in picked[n_black + n_truncated :]})
-
+    holdout_ids = _holdout_ids(conf)
     clear_generated(out_dir, [f"{i:08d}" for i in ids], "cameras")
+    shutil.rmtree(out_dir / HOLDOUT_DIR, ignore_errors=True)  # (after the manifest went)
+    jobs = [
+        (conf, k, numeric_id, _camera_defects(defects, k, per_camera), out_dir)
+        for k, numeric_id in enumerate(ids)
+    ]
+    holdout_jobs = [(conf, k, numeric_id, out_dir) for k, numeric_id in enumerate(holdout_ids)]
+    t0 = time.perf_counter()
     cameras: dict[str, list[dict[str, Any]]] = {}
-    for k, numeric_id in enumerate(ids):
-        camera_id = f"{numeric_id:08d}"
-        cam_rng = np.random.default_rng([seed, 2014, 1 + k])
-        s = float(cam_rng.uniform(20.0, 80.0))
-        world = World.generate(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)), s)
-        pose = Camera(
-            s=s,
-            lateral=float(cam_rng.uniform(-5.0, 5.0)),
-            height=float(cam_rng.uniform(1.8, 7.0)),
-            focal_scale=float(cam_rng.uniform(0.7, 1.3)),
-            horizon=float(cam_rng.uniform(0.3, 0.5)),
-            yaw_px=float(cam_rng.uniform(-0.2, 0.2) * width),
-        )
-        snowy = bool(cam_rng.random() < 0.5)
-        entries: list[dict[str, Any]] = []
-        counts: dict[str, int] = {}
-        for j, when in enumerate(_random_timestamps(cam_rng, conf["months"], per_camera)):
-            image_rng = np.random.default_rng([seed, 2014, 1 + k, 1 + j])
-            condition_name = condition_for_time(when, snowy, image_rng)
-            defect = defects.get(k * per_camera + j)
-            rel = f"{camera_id}/{when:%Y%m%d_%H%M%S}.jpg"
-            if defect == "garbage":
-                data = _garbage_bytes(image_rng)
-            elif defect == "black":
-                data = encode_jpeg(_black_frame(image_rng, width, height), conf["jpeg_quality"])
-            else:
-                condition = get_condition(condition_name)
-                variation = Variation.generate(image_rng, world, condition, (s, s), 0.0)
-                shake = np.clip(image_rng.normal(0.0, 0.6, 2), -MAX_SHAKE_PX, MAX_SHAKE_PX)
-                camera = dataclasses.replace(
-                    pose, pitch_px=float(shake[0]), yaw_px=pose.yaw_px + float(shake[1])
-                )
-                image = Renderer(world, condition, variation, (width, height)).render(
-                    camera, 0.0, image_rng
-                )
-                data = encode_jpeg(image, conf["jpeg_quality"])
-                if defect == "truncated":
-                    data = data[: int(len(data) * image_rng.uniform(0.3, 0.8))]
-            _write_bytes(out_dir / rel, data)
-            entries.append(
-                {
-                    "file": rel,
-                    "timestamp": when.isoformat(),
-                    "condition": condition_name,
-                    "defect": defect,
-                }
+    holdout: dict[str, list[dict[str, Any]]] = {}
+    with _pool(workers, len(jobs) + len(holdout_jobs)) as pool:
+        for camera_id, entries in pool.map(_render_camera, jobs, chunksize=1):
+            cameras[camera_id] = entries
+            counts: dict[str, int] = {}
+            for e in entries:
+                key = e["defect"] or e["condition"]
+                counts[key] = counts.get(key, 0) + 1
+            logger.info(
+                "camera %s: %d images (%s)",
+                camera_id,
+                per_camera,
+                ", ".join(f"{key} {n}" for key, n in sorted(counts.items())),
             )
-            counts[defect or condition_name] = counts.get(defect or condition_name, 0) + 1
-        cameras[camera_id] = entries
-        logger.info(
-            "camera %s: %d images (%s)",
-            camera_id,
-            per_camera,
-            ", ".join(f"{key} {n}" for key, n in sorted(counts.items())),
-        )
+        for camera_id, entries in pool.map(_render_holdout_camera, holdout_jobs, chunksize=1):
+            holdout[camera_id] = entries
+    elapsed = time.perf_counter() - t0
+    n_images = total + len(holdout_ids) * len(HOLDOUT_CONDITIONS)
+    logger.info(
+        "rendered %d images (%d cameras x %d, %d held-out cameras x %d) in %.1f s: %.1f images/s "
+        "with %d workers",
+        n_images,
+        n_cameras,
+        per_camera,
+        len(holdout_ids),
+        len(HOLDOUT_CONDITIONS),
+        elapsed,
+        n_images / max(elapsed, 1e-9),
+        max(1, workers),
+    )
     manifest = {"kind": "synthetic_webcams", "seed": seed, "cameras": cameras}
+    if holdout:
+        manifest["holdout"] = holdout
     save_json(out_dir / "manifest.json", manifest)
     return manifest
+
+
+def _camera_defects(defects: dict[int, str], k: int, per_camera: int) -> dict[int, str]:
+    """The defects of camera ``k``'s captures, by capture number."""
+    first = k * per_camera
+    return {j: defects[first + j] for j in range(per_camera) if first + j in defects}
+
+
+def _pool(workers: int, n_jobs: int):
+    """A process pool of ``workers`` (a serial stand-in for one worker or one job)."""
+    if workers <= 1 or n_jobs <= 1:
+        return _SerialPool()
+    import multiprocessing
+
+    return ProcessPoolExecutor(min(workers, n_jobs), mp_context=multiprocessing.get_context("fork"))
+
+
+class _SerialPool:
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    def map(self, fn, jobs, chunksize=1):
+        return map(fn, jobs)
+
+
+def _render_camera(job) -> tuple[str, list[dict[str, Any]]]:
+    """Every capture of training camera ``k`` (a function of the conf and ``k`` only, so cameras
+    render in any order and process)."""
+    conf, k, numeric_id, defects, out_dir = job
+    seed, per_camera = conf["seed"], conf["images_per_camera"]
+    width, height = conf["image_size"]
+    camera_id = f"{numeric_id:08d}"
+    cam_rng = np.random.default_rng([seed, 2014, 1 + k])
+    world, pose = _camera_world(cam_rng, width)
+    snowy = bool(cam_rng.random() < 0.5)
+    entries: list[dict[str, Any]] = []
+    for j, when in enumerate(_random_timestamps(cam_rng, conf["months"], per_camera)):
+        image_rng = np.random.default_rng([seed, 2014, 1 + k, 1 + j])
+        condition_name = condition_for_time(when, snowy, image_rng)
+        defect = defects.get(j)
+        rel = f"{camera_id}/{when:%Y%m%d_%H%M%S}.jpg"
+        if defect == "garbage":
+            data = _garbage_bytes(image_rng)
+        elif defect == "black":
+            data = encode_jpeg(_black_frame(image_rng, width, height), conf["jpeg_quality"])
+        else:
+            image = _render_capture(world, pose, condition_name, image_rng, (width, height))
+            data = encode_jpeg(image, conf["jpeg_quality"])
+            if defect == "truncated":
+                data = data[: int(len(data) * image_rng.uniform(0.3, 0.8))]
+        _write_bytes(Path(out_dir) / rel, data)
+        entries.append(
+            {
+                "file": rel,
+                "timestamp": when.isoformat(),
+                "condition": condition_name,
+                "defect": defect,
+            }
+        )
+    return camera_id, entries
+
+
+def _holdout_ids(conf: dict[str, Any]) -> list[int]:
+    """Camera ids of the held-out places: numbers above the training cameras' range (40000)."""
+    n = conf["holdout_cameras"]
+    rng = np.random.default_rng([conf["seed"], 2014, HOLDOUT_STREAM])
+    return sorted(int(i) for i in rng.choice(np.arange(40000, 80000), n, replace=False))
+
+
+def _holdout_rng(conf: dict[str, Any], k: int) -> np.random.Generator:
+    return np.random.default_rng([conf["seed"], 2014, HOLDOUT_STREAM, 1 + k])
+
+
+def _render_holdout_camera(job) -> tuple[str, list[dict[str, Any]]]:
+    """One held-out place: the same fixed camera captured once in each of
+    :data:`HOLDOUT_CONDITIONS` (the first, day, is the reference)."""
+    conf, k, numeric_id, out_dir = job
+    width, height = conf["image_size"]
+    camera_id = f"{numeric_id:08d}"
+    world, pose = _camera_world(_holdout_rng(conf, k), width)
+    entries = []
+    for j, condition_name in enumerate(HOLDOUT_CONDITIONS):
+        image_rng = np.random.default_rng([conf["seed"], 2014, HOLDOUT_STREAM, 1 + k, 1 + j])
+        image = _render_capture(world, pose, condition_name, image_rng, (width, height))
+        rel = f"{HOLDOUT_DIR}/{camera_id}/{condition_name}.jpg"
+        _write_bytes(Path(out_dir) / rel, encode_jpeg(image, conf["jpeg_quality"]))
+        entries.append({"file": rel, "condition": condition_name})
+    return camera_id, entries
 
 
 def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:
@@ -254,7 +391,20 @@ def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:
     return seeds
 
 
-def generate_webcams(conf: dict, inputs: dict, output: str | Path) -> dict[str, Any]:
+def holdout_world_seeds(conf: dict[str, Any] | None) -> list[int]:
+    """The seed of every held-out camera's world, in held-out camera order."""
+    conf = resolve_webcam_conf(conf)
+    seeds = []
+    for k in range(conf["holdout_cameras"]):
+        cam_rng = _holdout_rng(conf, k)
+        cam_rng.uniform(20.0, 80.0)
+        seeds.append(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)))
+    return seeds
+
+
+def generate_webcams(
+    conf: dict, inputs: dict, output: str | Path, threads: int = 1
+) -> dict[str, Any]:
     """Rule ``generate_webcams``: :func:`generate_webcam_archive` of the archive's ``generate``
     conf into the folder of ``output`` (its ``manifest.json``, written last)."""
-    return generate_webcam_archive(conf, Path(output).parent)
+    return generate_webcam_archive(conf, Path(output).parent, workers=threads)

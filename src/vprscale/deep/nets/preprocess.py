@@ -25,6 +25,17 @@ from a passed :class:`numpy.random.Generator` or :class:`torch.Generator`, so th
 the same crops; without one they come from torch's global generator, which a DataLoader seeds per
 worker from the main process's seed.
 
+Before step 2, an optional per-image *front end* (``input_norm``, :data:`INPUT_NORMS`) maps the
+resized uint8 image to another uint8 image, computed from that image alone and in the same way
+for training, references and queries: ``none`` (Caffe's, the default), ``standardise`` (each
+channel to mean 128 and the image's grey standard deviation to 48), ``histeq`` (grey histogram
+equalisation, three equal channels), ``clahe`` (CLAHE on the L* channel of CIELAB) or ``lcn``
+(local contrast normalisation of the grey image: a slight noise blur, then each pixel less its
+Gaussian neighbourhood's mean over that neighbourhood's standard deviation, three equal
+channels; see :data:`LCN_SIGMA_FRACTION`). For
+training, photometric augmentation (``photometric``, :class:`Photometric`) draws a random gamma,
+contrast, brightness and per-channel gain first, as the common training recipes' colour jitter.
+
 The crop, channel swap and mean are applied to the 227x227 crop only, never to the whole image.
 pycaffe's ``caffe.io.Transformer`` (used by VPR-Bench's scripts) instead resizes straight to the
 network input (227x227, no crop) with skimage's bilinear resize; the difference is the 256/crop
@@ -33,6 +44,7 @@ step, which is what the networks were trained with.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -45,7 +57,10 @@ __all__ = [
     "CAFFE_MEAN_BGR",
     "PLACES205_MEAN_BGR",
     "RESIZE",
+    "INPUT_NORMS",
     "CaffeTransform",
+    "Photometric",
+    "normalise_input",
     "preprocess",
     "preprocess_batch",
     "resize_for_caffe",
@@ -57,6 +72,91 @@ CAFFE_MEAN_BGR = IMAGENET_MEAN_BGR  # B, G, R = 104.00699, 116.66877, 122.67892
 RESIZE = 256
 
 Rng = np.random.Generator | torch.Generator | None
+
+INPUT_NORMS = ("none", "standardise", "histeq", "clahe", "lcn")
+STANDARD_STD = 48.0  # the grey standard deviation of a ``standardise``d image (0-255 scale)
+# lcn: local contrast normalisation of the grey image (Jarrett et al., ICCV 2009; Pinto et al.),
+# scales relative to the image side so that it does the same at any resize: noise blur
+# side/137 px (1 px at the 137-px resize of a 127 crop), neighbourhood sigma side/16 px, and a
+# floor of LCN_FLOOR grey levels on the local standard deviation (flat and dark regions are not
+# amplified into noise). Chosen on the held-out places of the synthetic archive (issue 14).
+LCN_SIGMA_FRACTION = 1 / 16
+LCN_BLUR_FRACTION = 1 / 137
+LCN_FLOOR = 2.0
+
+
+def normalise_input(image: np.ndarray, norm: str = "none") -> np.ndarray:
+    """The per-image front end ``norm`` (:data:`INPUT_NORMS`) of a uint8 RGB image (see module)."""
+    if norm == "none":
+        return image
+    import cv2
+
+    if norm == "standardise":
+        x = image.astype(np.float32)
+        grey = x.mean(axis=2)
+        std = max(float(grey.std()), 1.0)
+        x -= x.reshape(-1, 3).mean(axis=0)
+        x *= STANDARD_STD / std
+        x += 128.0
+        return np.clip(x + 0.5, 0, 255).astype(np.uint8)
+    if norm == "histeq":
+        grey = cv2.equalizeHist(cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY))
+        return np.repeat(grey[:, :, None], 3, axis=2)
+    if norm == "lcn":
+        side = min(image.shape[:2])
+        grey = image.astype(np.float32).mean(axis=2)
+        grey = cv2.GaussianBlur(grey, (0, 0), side * LCN_BLUR_FRACTION)
+        sigma = side * LCN_SIGMA_FRACTION
+        centred = grey - cv2.GaussianBlur(grey, (0, 0), sigma)
+        spread = np.sqrt(cv2.GaussianBlur(centred * centred, (0, 0), sigma))
+        out = centred / np.maximum(spread, LCN_FLOOR) * STANDARD_STD + 128.0
+        out = np.clip(out + 0.5, 0, 255).astype(np.uint8)
+        return np.repeat(out[:, :, None], 3, axis=2)
+    if norm == "clahe":
+        lab = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2LAB)
+        clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
+        lab[:, :, 0] = clahe.apply(np.ascontiguousarray(lab[:, :, 0]))
+        return cv2.cvtColor(lab, cv2.COLOR_LAB2RGB)
+    raise ValueError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {norm!r}")
+
+
+@dataclass(frozen=True)
+class Photometric:
+    """Random photometric augmentation of a uint8 RGB image (training only): gamma
+    ``exp(U(-g, g))``, contrast ``1 + U(-c, c)`` about the image mean, brightness ``U(-b, b)``
+    (x 255), and per-channel gains ``1 + U(-k, k)``; all zero = off."""
+
+    gamma: float = 0.0
+    contrast: float = 0.0
+    brightness: float = 0.0
+    colour: float = 0.0
+
+    @property
+    def on(self) -> bool:
+        return any((self.gamma, self.contrast, self.brightness, self.colour))
+
+    def __call__(self, image: np.ndarray, rng: Rng) -> np.ndarray:
+        if not self.on:
+            return image
+        g = math.exp(_uniform(rng, self.gamma))
+        c = 1.0 + _uniform(rng, self.contrast)
+        b = 255.0 * _uniform(rng, self.brightness)
+        k = np.array([1.0 + _uniform(rng, self.colour) for _ in range(3)], np.float32)
+        x = (image.astype(np.float32) / 255.0) ** g * 255.0
+        x = (x - x.mean()) * c + x.mean() + b
+        x *= k
+        return np.clip(x + 0.5, 0, 255).astype(np.uint8)
+
+
+def _uniform(rng: Rng, half_width: float) -> float:
+    """A uniform draw in [-half_width, half_width] (no draw at all when the width is 0)."""
+    if half_width == 0:
+        return 0.0
+    if isinstance(rng, np.random.Generator):
+        u = float(rng.random())
+    else:
+        u = float(torch.rand((1,), generator=rng).item())
+    return (2.0 * u - 1.0) * half_width
 
 
 def _check_image(image: np.ndarray) -> np.ndarray:
@@ -112,8 +212,13 @@ def _preprocess_into(
     resize: int,
     train: bool,
     rng: Rng,
+    norm: str = "none",
+    photometric: Photometric | None = None,
 ) -> None:
     img = resize_for_caffe(image, resize)
+    if train and photometric is not None and photometric.on:
+        img = photometric(img, rng)
+    img = normalise_input(img, norm)
     s = input_size
     if s > resize:
         raise ValueError(f"input_size {s} is larger than the resized image ({resize}x{resize})")
@@ -139,14 +244,19 @@ def preprocess(
     train: bool = False,
     rng: Rng = None,
     resize: int = RESIZE,
+    norm: str = "none",
+    photometric: Photometric | None = None,
 ) -> torch.Tensor:
     """One uint8 RGB (H, W, 3) image -> a Caffe input (3, input_size, input_size) float32.
 
     ``train=False``: centre crop; ``train=True``: random crop and random mirror drawn from
-    ``rng`` (see the module docstring).
+    ``rng`` (see the module docstring), after the ``photometric`` augmentation if any. ``norm``:
+    the front end (:func:`normalise_input`).
     """
     out = np.empty((3, input_size, input_size), np.float32)
-    _preprocess_into(out, image, input_size, _mean_array(mean, resize), resize, train, rng)
+    _preprocess_into(
+        out, image, input_size, _mean_array(mean, resize), resize, train, rng, norm, photometric
+    )
     return torch.from_numpy(out)
 
 
@@ -159,18 +269,19 @@ def preprocess_batch(
     train: bool = False,
     rng: Rng = None,
     resize: int = RESIZE,
+    norm: str = "none",
 ) -> torch.Tensor:
     """Several images -> one batch (N, 3, input_size, input_size) float32.
 
     The mean is ``mean`` if given, else the registered mean of ``network``, else
-    :data:`CAFFE_MEAN_BGR`.
+    :data:`CAFFE_MEAN_BGR`; ``norm`` the front end (:func:`normalise_input`).
     """
     if mean is None:
         mean = network_mean(network) if network is not None else CAFFE_MEAN_BGR
     m = _mean_array(mean, resize)
     out = np.empty((len(images), 3, input_size, input_size), np.float32)
     for i, image in enumerate(images):
-        _preprocess_into(out[i], image, input_size, m, resize, train, rng)
+        _preprocess_into(out[i], image, input_size, m, resize, train, rng, norm)
     return torch.from_numpy(out)
 
 
@@ -182,10 +293,19 @@ class CaffeTransform:
     mean: tuple[float, float, float] = CAFFE_MEAN_BGR
     train: bool = False
     resize: int = RESIZE
+    norm: str = "none"
+    photometric: Photometric | None = None
 
     def __call__(self, image: np.ndarray, rng: Rng = None) -> torch.Tensor:
         return preprocess(
-            image, self.input_size, self.mean, train=self.train, rng=rng, resize=self.resize
+            image,
+            self.input_size,
+            self.mean,
+            train=self.train,
+            rng=rng,
+            resize=self.resize,
+            norm=self.norm,
+            photometric=self.photometric,
         )
 
 
@@ -195,14 +315,21 @@ def resize_for(input_size: int) -> int:
 
 
 def train_transform(
-    network: str, input_size: int = 227, resize: int | None = None
+    network: str,
+    input_size: int = 227,
+    resize: int | None = None,
+    norm: str = "none",
+    photometric: Photometric | None = None,
 ) -> CaffeTransform:
-    """Random crop + mirror with the mean of ``network`` (training); resize: :func:`resize_for`."""
+    """Random crop + mirror with the mean of ``network`` (training); resize: :func:`resize_for`;
+    ``norm`` the front end, ``photometric`` the augmentation before it."""
     size = resize or resize_for(input_size)
-    return CaffeTransform(input_size, tuple(network_mean(network)), train=True, resize=size)
+    return CaffeTransform(input_size, tuple(network_mean(network)), True, size, norm, photometric)
 
 
-def val_transform(network: str, input_size: int = 227, resize: int | None = None) -> CaffeTransform:
+def val_transform(
+    network: str, input_size: int = 227, resize: int | None = None, norm: str = "none"
+) -> CaffeTransform:
     """Centre crop with ``network``'s mean (validation, feature extraction)."""
     size = resize or resize_for(input_size)
-    return CaffeTransform(input_size, tuple(network_mean(network)), train=False, resize=size)
+    return CaffeTransform(input_size, tuple(network_mean(network)), False, size, norm)

@@ -25,8 +25,11 @@ Layout of ``out_dir`` (only rank 0 writes, every file atomically)::
 
     config.yaml     resolved conf, seed, git revision, torch version, world size, store summary
     checkpoint.pt   everything a resumed run needs (below); every checkpoint_every iterations
-    history.csv     one row per validation pass (HISTORY_COLUMNS)
-    curves.png      loss and top-1 against iterations, train and val
+    history.csv     one row per validation pass (HISTORY_COLUMNS, then with held-out places
+                    their R@1 and AUC per condition at ``place_layer``)
+    places.csv      the held-out places at iteration 0 and every validation pass, every layer
+                    (:mod:`~vprscale.deep.train.places`); the header only without them
+    curves.png      loss and top-1 against iterations, train and val (and the held-out places)
     train_inputs.json   (the pipeline's runs only) what the run started from (see
                     :func:`~vprscale.deep.train.checkpoint.resolve_resume`)
     model.pt        the model file (:data:`~vprscale.deep.train.checkpoint.MODEL_FORMAT`): final
@@ -151,6 +154,7 @@ from vprscale.deep.train.outputs import (
     plot_curves,
     read_history,
     write_history,
+    write_places,
     yaml_text,
 )
 from vprscale.defaults import as_int
@@ -195,6 +199,7 @@ def train(
     resume: bool = True,
     meta: Mapping[str, Any] | None = None,
     inputs: Mapping[str, Any] | None = None,
+    places: Any = None,
 ) -> dict:
     """Train ``model`` (a place classifier with one output per store class) on a curated store.
 
@@ -205,6 +210,9 @@ def train(
     Under torchrun (``WORLD_SIZE`` > 1) this joins the process group and trains with DDP.
     ``meta`` (what the model is: ``network``, ``input_size``, ...) goes into the model file's
     meta; ``inputs`` (what the run starts from) makes a checkpoint of other inputs stale.
+    ``places``: a :class:`~vprscale.deep.train.places.PlaceValidation` of held-out places,
+    measured at iteration 0 (the initial weights) and at every validation pass (history.csv's
+    place columns at ``place_layer``, every layer in places.csv).
 
     What is resumed is :func:`~vprscale.deep.train.checkpoint.resolve_resume`'s decision: with
     ``resume`` (default) a finished ``model.pt`` of this conf means training is done (its summary
@@ -226,6 +234,9 @@ def train(
             )
             return finished["summary"]
         state = _setup(conf, model, store, out, env, start.checkpoint)
+        state.place_val = places
+        if places is not None and env.is_main and not state.places:
+            _validate_places(state)  # the initial weights: the random-init control's numbers
         sampler, train_loader, val_loader = build_loaders(
             store,
             state.conf,
@@ -276,8 +287,10 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
     (:func:`~vprscale.deep.train.checkpoint.resolve_resume`).
     """
     from vprscale.datasets.index import files_fingerprint
-    from vprscale.deep.models import initial_model, model_meta, model_spec
-    from vprscale.deep.nets.preprocess import train_transform, val_transform
+    from vprscale.deep.extract import mean_for
+    from vprscale.deep.models import initial_model, mean_meta, model_meta, model_spec
+    from vprscale.deep.nets import network_mean
+    from vprscale.deep.nets.preprocess import CaffeTransform, Photometric, resize_for
 
     torch.set_num_threads(max(1, threads))
     mconf = conf["model"]
@@ -289,7 +302,9 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
     model = initial_model(mconf, n_classes, init_file, caffemodel)
     # what the run starts from: a checkpoint of another store or initial weights is stale too
     started_from = {
-        "files": files_fingerprint([p for p in (inputs["store"], init_file, caffemodel) if p]),
+        "files": files_fingerprint(
+            [p for p in (inputs["store"], init_file, caffemodel, inputs.get("mean")) if p]
+        ),
         "model": mconf,
     }
     logger.info(
@@ -300,16 +315,46 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
         store.root,
         n_classes,
     )
+    tconf = conf["train"]
+    photometric = Photometric(**tconf["photometric"])
+    mean_info = mean_meta(inputs.get("mean"), name)
+    resize = resize_for(spec.input_size)
+    mean = mean_for(mean_info, resize)
+    if mean is None:
+        mean = network_mean(spec.network)
+
+    def transforms(train: bool) -> CaffeTransform:
+        return CaffeTransform(
+            spec.input_size, mean, train, resize, spec.input_norm, photometric if train else None
+        )
+
+    places = None
+    if inputs.get("holdout"):
+        from vprscale.deep.nets import NETWORKS
+        from vprscale.deep.train.places import PlaceValidation
+
+        places = PlaceValidation(
+            inputs["holdout"],
+            transforms(False),
+            NETWORKS[spec.network].feature_layers,
+            size=store.size,
+        )
+        if tconf["place_layer"] not in places.layers:
+            raise ValueError(
+                f"train.place_layer {tconf['place_layer']!r}: {spec.network} has the layers "
+                f"{', '.join(places.layers)}"
+            )
     summary = train(
-        conf["train"],
+        tconf,
         model,
         store,
         Path(output["model"]).parent,
-        train_transform(spec.network, spec.input_size),
-        val_transform(spec.network, spec.input_size),
+        transforms(True),
+        transforms(False),
         num_workers=max(0, threads - 1),
-        meta=model_meta(mconf, n_classes),
+        meta={**model_meta(mconf, n_classes), **mean_info},
         inputs=started_from,
+        places=places,
     )
     chance = 1.0 / n_classes
     if summary.get("val_top1") is not None and summary["val_top1"] <= 1.5 * chance:
@@ -477,6 +522,8 @@ def _loop(state: TrainState, sampler: StreamBatchSampler, train_loader, val_load
                 "val_top1": val["top1"],
                 "images_per_s": result["images_per_s"],
             }
+            if state.place_val is not None and env.is_main:
+                row.update(_validate_places(state))
             state.history.append(row)
             state.log.info(
                 "iteration %d/%d (epoch %d): lr %.3g, train loss %.4f top-1 %.3f, val loss %.4f "
@@ -500,10 +547,41 @@ def _loop(state: TrainState, sampler: StreamBatchSampler, train_loader, val_load
         progress.close()
 
 
+def _validate_places(state: TrainState) -> dict:
+    """The held-out places at this iteration: their rows appended to ``state.places``; returns
+    the history columns at ``place_layer`` (logged)."""
+    from vprscale.deep.train.places import place_long_rows, place_row
+
+    pv, layer = state.place_val, state.conf["place_layer"]
+    t0 = time.perf_counter()
+    result = pv(state.module, state.env.device)
+    state.places = [r for r in state.places if r["iteration"] != state.iteration]
+    state.places += place_long_rows(result, state.iteration)
+    row = place_row(result, layer, pv.conditions)
+    state.log.info(
+        "iteration %d: held-out places (%d, %s) R@1 / AUC %s (%.1f s)",
+        state.iteration,
+        len(pv),
+        layer,
+        ", ".join(
+            f"{c} {row[f'place_{c}_r1']:.3f}/{row[f'place_{c}_auc']:.3f}" for c in pv.conditions
+        ),
+        time.perf_counter() - t0,
+    )
+    return row
+
+
 def _write_history(state: TrainState) -> None:
     write_history(state.out / "history.csv", state.history)
+    write_places(state.out / "places.csv", state.places)  # header only without held-out places
     if state.history:
-        plot_curves(state.out / "curves.png", state.history, title=str(state.out.name))
+        plot_curves(
+            state.out / "curves.png",
+            state.history,
+            title=str(state.out.name),
+            places=state.places,
+            place_layer=state.conf["place_layer"],
+        )
 
 
 def _summary(state: TrainState, wall_seconds: float) -> dict:

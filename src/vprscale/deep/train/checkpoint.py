@@ -44,7 +44,14 @@ from vprscale.io import DamagedFileError, atomic_path, load_torch, save_json
 CHECKPOINT_FORMAT = "vprscale.deep.train.checkpoint/1"
 MODEL_FORMAT = "vprscale.model/1"
 # what a run writes into its folder (model.pt last: its presence means training finished)
-OUTPUT_FILES = ("config.yaml", "checkpoint.pt", "history.csv", "curves.png", "model.pt")
+OUTPUT_FILES = (
+    "config.yaml",
+    "checkpoint.pt",
+    "history.csv",
+    "places.csv",
+    "curves.png",
+    "model.pt",
+)
 INPUTS_FILE = "train_inputs.json"
 
 
@@ -126,6 +133,8 @@ class TrainState:
     iteration: int = 0
     epoch: int = 0
     history: list[dict] = field(default_factory=list)
+    places: list[dict] = field(default_factory=list)  # places.csv rows (held-out places)
+    place_val: Any = None  # vprscale.deep.train.places.PlaceValidation, or None
     carried: dict | None = None  # global partial sums of the epoch resumed inside (rank 0)
     resumed_from: int | None = None
     seconds: float = 0.0  # training time, checkpoints left out
@@ -140,6 +149,7 @@ class TrainState:
             self.scaler.load_state_dict(ckpt["scaler"])
         self.iteration, self.epoch = ckpt["iteration"], ckpt["epoch"]
         self.history = list(ckpt["history"])
+        self.places = list(ckpt.get("places") or [])
         self.carried = ckpt["epoch_stats"] if self.env.rank == 0 else None
         val_every, iterations = self.conf["val_every"], self.conf["iterations"]
         first, end = (self.epoch * val_every, min((self.epoch + 1) * val_every, iterations))
@@ -188,6 +198,7 @@ def save_checkpoint(state: TrainState, iteration: int, stats=None) -> None:
             "epoch": state.epoch,
             "epoch_stats": epoch_stats,
             "history": state.history,
+            "places": state.places,
             "conf": state.conf,
             "store": state.store.summary(),
             "world_size": env.world_size,

@@ -46,6 +46,13 @@ DEFAULT_TRAIN_CONF: dict[str, Any] = {
     "channels_last": False,
     # CUDA only: cudnn.deterministic and no cudnn.benchmark (reproducible); false = autotuned.
     "deterministic": True,
+    # Photometric augmentation of training images (not in the paper; 0 = off): random gamma
+    # exp(U(-gamma, gamma)), contrast 1 + U(-c, c), brightness U(-b, b) x 255 and per-channel
+    # gains 1 + U(-colour, colour), drawn per sample before the model's input_norm front end.
+    "photometric": {"gamma": 0.0, "contrast": 0.0, "brightness": 0.0, "colour": 0.0},
+    # The layer whose held-out place recognition goes into history.csv (every layer's goes into
+    # places.csv), when the run has held-out places (vprscale.deep.train.places).
+    "place_layer": "conv5",
 }
 
 # Keys a resumed run must share with its checkpoint (they change the weights or the history).
@@ -62,7 +69,9 @@ RESULT_KEYS = (
     "val_every",
     "amp",
     "amp_dtype",
+    "photometric",
 )
+PHOTOMETRIC_KEYS = ("gamma", "contrast", "brightness", "colour")
 
 AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 
@@ -99,6 +108,23 @@ def merge_conf(conf: Mapping[str, Any] | None = None) -> dict:
         raise ValueError(
             f"train.amp_dtype must be one of {', '.join(AMP_DTYPES)}, got {c['amp_dtype']!r}"
         )
+    photometric = c["photometric"]
+    if not isinstance(photometric, Mapping):
+        raise ValueError(f"train.photometric must be a mapping, got {photometric!r}")
+    unknown = sorted(set(photometric) - set(PHOTOMETRIC_KEYS))
+    if unknown:
+        raise ValueError(
+            f"train.photometric: unknown key {', '.join(unknown)} (expected "
+            f"{', '.join(PHOTOMETRIC_KEYS)})"
+        )
+    merged = {}
+    for key in PHOTOMETRIC_KEYS:
+        merged[key] = as_float(photometric.get(key, 0.0), f"train.photometric.{key}")
+        if not 0.0 <= merged[key] < 1.0:
+            raise ValueError(f"train.photometric.{key} must lie in [0, 1), got {merged[key]!r}")
+    c["photometric"] = merged
+    if not isinstance(c["place_layer"], str) or not c["place_layer"]:
+        raise ValueError(f"train.place_layer must be a layer name, got {c['place_layer']!r}")
     return c
 
 

@@ -47,19 +47,51 @@ def git_revision() -> dict:
         return {"revision": None, "dirty": None}
 
 
+def history_columns(rows: list[dict]) -> list[str]:
+    """HISTORY_COLUMNS, then any other columns of the rows (the held-out places'), in order."""
+    extra = [k for row in rows for k in row if k not in HISTORY_COLUMNS and not k.startswith("_")]
+    return [*HISTORY_COLUMNS, *dict.fromkeys(extra)]
+
+
+def _cell(value: Any) -> str:
+    if isinstance(value, float):
+        return "" if math.isnan(value) else repr(value)
+    return str(value)
+
+
 def write_history(path: Path, rows: list[dict]) -> None:
-    """``history.csv``: HISTORY_COLUMNS, floats in full precision, empty where NaN."""
-    lines = [",".join(HISTORY_COLUMNS)]
+    """``history.csv``: HISTORY_COLUMNS (then the place columns, if any), floats in full
+    precision, empty where NaN."""
+    columns = history_columns(rows)
+    lines = [",".join(columns)]
     for row in rows:
-        cells = []
-        for col in HISTORY_COLUMNS:
-            value = row[col]
-            if isinstance(value, float):
-                cells.append("" if math.isnan(value) else repr(value))
-            else:
-                cells.append(str(value))
-        lines.append(",".join(cells))
+        lines.append(",".join(_cell(row.get(col, math.nan)) for col in columns))
     save_text(path, "\n".join(lines) + "\n")
+
+
+PLACES_COLUMNS = ("iteration", "layer", "condition", "r1", "auc")
+
+
+def write_places(path: Path, rows: list[dict]) -> None:
+    """``places.csv``: one row per (validation pass, layer, condition) of the held-out places."""
+    lines = [",".join(PLACES_COLUMNS)]
+    lines += [",".join(_cell(row[c]) for c in PLACES_COLUMNS) for row in rows]
+    save_text(path, "\n".join(lines) + "\n")
+
+
+def read_places_csv(path: str | os.PathLike) -> list[dict]:
+    """Rows of a ``places.csv`` (iteration int, r1/auc floats)."""
+    with open(path, newline="") as fh:
+        return [
+            {
+                "iteration": int(r["iteration"]),
+                "layer": r["layer"],
+                "condition": r["condition"],
+                "r1": float(r["r1"]) if r["r1"] else math.nan,
+                "auc": float(r["auc"]) if r["auc"] else math.nan,
+            }
+            for r in csv.DictReader(fh)
+        ]
 
 
 def read_history(path: str | os.PathLike) -> list[dict]:
@@ -74,15 +106,25 @@ def read_history(path: str | os.PathLike) -> list[dict]:
         ]
 
 
-def plot_curves(path: Path, rows: list[dict], title: str = "") -> None:
-    """``curves.png``: loss and top-1 against iterations, train and val (matplotlib, Agg)."""
+def plot_curves(
+    path: Path,
+    rows: list[dict],
+    title: str = "",
+    places: list[dict] | None = None,
+    place_layer: str | None = None,
+) -> None:
+    """``curves.png``: loss and top-1 against iterations, train and val (matplotlib, Agg); with
+    ``places`` (``places.csv`` rows), R@1 and AUC of the held-out places per condition at
+    ``place_layer`` too, from iteration 0 (the initial weights: the random-init control)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10, 3.8), layout="constrained")
+    n_panels = 4 if places else 2
+    fig = Figure(figsize=(5 * n_panels, 3.8), layout="constrained")
     FigureCanvasAgg(fig)
+    axes = fig.subplots(1, n_panels)
     its = [r["iteration"] for r in rows]
-    for ax, key, label in zip(fig.subplots(1, 2), ("loss", "top1"), ("loss", "top-1"), strict=True):
+    for ax, key, label in zip(axes[:2], ("loss", "top1"), ("loss", "top-1"), strict=True):
         for split, style in (("train", "-o"), ("val", "-s")):
             values = [r[f"{split}_{key}"] for r in rows]
             if any(not math.isnan(v) for v in values):
@@ -93,6 +135,18 @@ def plot_curves(path: Path, rows: list[dict], title: str = "") -> None:
         ax.legend()
         if key == "top1":
             ax.set_ylim(-0.02, 1.02)
+    if places:
+        chosen = [r for r in places if r["layer"] == place_layer]
+        conditions = list(dict.fromkeys(r["condition"] for r in chosen))
+        for ax, metric in zip(axes[2:], ("r1", "auc"), strict=True):
+            for condition in conditions:
+                pts = [(r["iteration"], r[metric]) for r in chosen if r["condition"] == condition]
+                ax.plot(*zip(*pts, strict=True), "-o", markersize=3, label=condition)
+            ax.set_xlabel("iteration")
+            ax.set_ylabel(f"held-out places {'R@1' if metric == 'r1' else 'AUC'} ({place_layer})")
+            ax.set_ylim(-0.02, 1.02)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
     if title:
         fig.suptitle(title)
     with atomic_path(path) as tmp:

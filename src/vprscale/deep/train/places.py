@@ -1,0 +1,158 @@
+"""Place recognition on held-out places, measured during training: the instrument of invariance.
+
+Top-1 on the validation split says how well a network tells its *training* cameras apart. What
+the paper wants of it is another thing: features that recognise a place never seen in training
+through day, dusk, night, snow and fog. :class:`PlaceValidation` measures exactly that on
+held-out cameras (places that are no class of the store, e.g. the synthetic archive's
+``holdout`` cameras, :mod:`vprscale.synthetic.webcams`): each held-out camera has one reference
+image (``day``) and one query image per other condition; for each condition every query is
+matched (cosine similarity of the layer's descriptor) against all the held-out references, and
+
+- ``r1``: the fraction of queries whose best match is their own camera (Recall@1), and
+- ``auc``: the area under the precision-recall curve of those best matches, swept over the
+  best-match score (:func:`vprscale.eval.metrics.auc`, the benchmark tables' ``auc``),
+
+per layer. Descriptors: conv maps by the paper's multi-scale pyramid max pooling (S = 1..4, 30
+cells per map, :func:`vprscale.encoders.pooling.multiscale_pool`), fc layers as they are; both
+L2-normalised. The images are preprocessed once (the validation transform, so the model's front
+end), and one forward pass gives every layer.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch import nn
+
+from vprscale.io import read_image
+
+REFERENCE_CONDITION = "day"
+PLACE_METRICS = ("r1", "auc")
+
+
+def read_places(manifest: str | Path) -> dict[str, dict[str, Path]]:
+    """``{camera: {condition: image path}}`` of a manifest's ``holdout`` section (files relative
+    to the manifest's folder); ``ValueError`` naming the file when it has none or a camera lacks
+    the reference condition."""
+    manifest = Path(manifest)
+    with open(manifest) as fh:
+        data = json.load(fh)
+    holdout = data.get("holdout")
+    if not isinstance(holdout, dict) or not holdout:
+        raise ValueError(
+            f"{manifest}: no 'holdout' section (held-out places): generate the archive with "
+            "holdout_cameras > 0"
+        )
+    places: dict[str, dict[str, Path]] = {}
+    for camera, entries in sorted(holdout.items()):
+        images = {e["condition"]: manifest.parent / e["file"] for e in entries}
+        if REFERENCE_CONDITION not in images:
+            raise ValueError(f"{manifest}: held-out camera {camera} has no {REFERENCE_CONDITION!r}")
+        places[camera] = images
+    return places
+
+
+def place_columns(conditions: Sequence[str]) -> list[str]:
+    """The history columns of the place validation at the chosen layer."""
+    return [f"place_{c}_{m}" for c in conditions for m in PLACE_METRICS]
+
+
+def _descriptor(x: torch.Tensor) -> np.ndarray:
+    from vprscale.encoders.pooling import multiscale_pool
+
+    a = x.float().numpy()
+    d = multiscale_pool(a) if a.ndim == 4 else a.reshape(len(a), -1)
+    d = d.astype(np.float64)
+    norms = np.linalg.norm(d, axis=1, keepdims=True)
+    return d / np.maximum(norms, 1e-12)
+
+
+def place_scores(ref: np.ndarray, query: np.ndarray) -> dict[str, float]:
+    """``r1`` and ``auc`` of queries ``query[i]`` (place i) against references ``ref`` (L2
+    normalised rows, place i at row i)."""
+    from vprscale.eval.metrics import auc
+
+    sim = query @ ref.T
+    best = sim.argmax(axis=1)
+    score = sim[np.arange(len(sim)), best]
+    correct = best == np.arange(len(sim))
+    return {
+        "r1": float(correct.mean()),
+        "auc": float(auc(score, correct, np.ones(len(sim), bool))),
+    }
+
+
+class PlaceValidation:
+    """Held-out places of a manifest, preprocessed once by ``transform``; ``self(model, device)``
+    returns ``{layer: {condition: {"r1", "auc"}}}`` for ``layers`` (see the module)."""
+
+    def __init__(
+        self,
+        manifest: str | Path,
+        transform: Callable[[np.ndarray], torch.Tensor],
+        layers: Sequence[str],
+        size: int | None = None,
+    ) -> None:
+        import cv2
+
+        self.manifest = Path(manifest)
+        places = read_places(self.manifest)
+        self.cameras = list(places)
+        conditions = [c for c in next(iter(places.values())) if c != REFERENCE_CONDITION]
+        self.conditions = [c for c in conditions if all(c in p for p in places.values())]
+        self.layers = list(layers)
+        tensors: dict[str, torch.Tensor] = {}
+        for condition in [REFERENCE_CONDITION, *self.conditions]:
+            batch = []
+            for camera in self.cameras:
+                image = read_image(places[camera][condition])
+                if size is not None and image.shape[:2] != (size, size):  # as curation resizes
+                    image = cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
+                batch.append(transform(image))
+            tensors[condition] = torch.stack(batch)
+        self.tensors = tensors
+
+    def __len__(self) -> int:
+        return len(self.cameras)
+
+    @torch.no_grad()
+    def __call__(self, model: nn.Module, device: torch.device | str = "cpu") -> dict:
+        from vprscale.deep.nets import extract_features
+
+        descriptors: dict[str, dict[str, np.ndarray]] = {layer: {} for layer in self.layers}
+        for condition, batch in self.tensors.items():
+            parts: dict[str, list[np.ndarray]] = {layer: [] for layer in self.layers}
+            for start in range(0, len(batch), 64):
+                x = batch[start : start + 64].to(device)
+                feats = extract_features(model, x, self.layers)
+                for layer in self.layers:
+                    parts[layer].append(_descriptor(feats[layer].cpu()))
+            for layer in self.layers:
+                descriptors[layer][condition] = np.concatenate(parts[layer])
+        return {
+            layer: {c: place_scores(d[REFERENCE_CONDITION], d[c]) for c in self.conditions}
+            for layer, d in descriptors.items()
+        }
+
+
+def place_row(result: dict, layer: str, conditions: Sequence[str]) -> dict[str, float]:
+    """The history columns (:func:`place_columns`) of ``result`` at ``layer``."""
+    row = {}
+    for c in conditions:
+        for m in PLACE_METRICS:
+            row[f"place_{c}_{m}"] = result.get(layer, {}).get(c, {}).get(m, math.nan)
+    return row
+
+
+def place_long_rows(result: dict, iteration: int) -> list[dict]:
+    """``places.csv`` rows: iteration, layer, condition, r1, auc."""
+    return [
+        {"iteration": iteration, "layer": layer, "condition": c, **scores}
+        for layer, per in result.items()
+        for c, scores in per.items()
+    ]

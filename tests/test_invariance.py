@@ -1,0 +1,331 @@
+"""Issue 14's instruments: held-out places (generator, place validation during training), the
+input front ends, photometric augmentation, and the authors' mean image."""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import json
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+
+from vprscale.deep import train as T
+from vprscale.deep.curate import curate_archive, resolve_curate_conf
+from vprscale.deep.nets import NETWORKS, build_network
+from vprscale.deep.nets.preprocess import (
+    CaffeTransform,
+    Photometric,
+    normalise_input,
+    preprocess,
+    preprocess_batch,
+    val_transform,
+)
+from vprscale.deep.store import read_store
+from vprscale.deep.train.places import PlaceValidation, place_scores, read_places
+from vprscale.synthetic.webcams import (
+    HOLDOUT_CONDITIONS,
+    HOLDOUT_DIR,
+    WORLD_SEED_OFFSET,
+    camera_world_seeds,
+    generate_webcam_archive,
+    holdout_world_seeds,
+)
+
+SHARED_MEAN = Path(__file__).resolve().parents[2] / "shared/data/weights/amosnet_mean.npy"
+ARCHIVE = {"n_cameras": 5, "images_per_camera": 6, "holdout_cameras": 4, "image_size": [64, 48]}
+
+
+def _tree(root: Path) -> dict[str, str]:
+    return {
+        str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(root.rglob("*"))
+        if p.is_file()
+    }
+
+
+@pytest.fixture(scope="module")
+def archive(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("archive")
+    generate_webcam_archive(ARCHIVE, root, workers=2)
+    return root
+
+
+# ---- the generator: held-out places, workers
+
+
+def test_archive_is_the_same_for_any_number_of_workers(archive, tmp_path):
+    generate_webcam_archive(ARCHIVE, tmp_path, workers=1)
+    assert _tree(tmp_path) == _tree(archive)
+
+
+def test_holdout_places_are_other_cameras_in_every_condition(archive):
+    manifest = json.loads((archive / "manifest.json").read_text())
+    holdout = manifest["holdout"]
+    assert len(holdout) == 4 and not set(holdout) & set(manifest["cameras"])
+    for camera, entries in holdout.items():
+        assert [e["condition"] for e in entries] == list(HOLDOUT_CONDITIONS)
+        for e in entries:
+            assert e["file"] == f"{HOLDOUT_DIR}/{camera}/{e['condition']}.jpg"
+            assert (archive / e["file"]).is_file()
+    places = read_places(archive / "manifest.json")
+    assert list(places) == sorted(holdout) and set(places[next(iter(places))]) == set(
+        HOLDOUT_CONDITIONS
+    )
+    # their worlds are neither a training camera's nor a route's (route seeds are below 2**31)
+    seeds = holdout_world_seeds(ARCHIVE)
+    assert len(seeds) == 4 and min(seeds) >= WORLD_SEED_OFFSET
+    assert not set(seeds) & set(camera_world_seeds(ARCHIVE))
+
+
+def test_curation_never_makes_a_holdout_camera_a_class(archive, tmp_path):
+    curate_archive(resolve_curate_conf({"min_images": 2}), archive, tmp_path / "store")
+    store = read_store(tmp_path / "store")
+    manifest = json.loads((archive / "manifest.json").read_text())
+    assert set(store.cameras) <= set(manifest["cameras"])
+    assert not any(HOLDOUT_DIR in r.image or r.camera in manifest["holdout"] for r in store.rows)
+
+
+def test_a_manifest_without_holdout_places_is_refused_by_name(tmp_path):
+    (tmp_path / "manifest.json").write_text(json.dumps({"cameras": {}}))
+    with pytest.raises(ValueError, match=r"manifest\.json: no 'holdout' section"):
+        read_places(tmp_path / "manifest.json")
+
+
+# ---- place scores, by hand
+
+
+def test_place_scores_by_hand():
+    ref = np.eye(3)
+    assert place_scores(ref, ref) == {"r1": 1.0, "auc": 1.0}
+    # query 0 matches ref 1 best (wrong), queries 1 and 2 their own: R@1 2/3; the wrong match has
+    # the highest score, so precision starts at 0: the area is below 2/3
+    query = np.array([[0.0, 1.0, 0.0], [0.0, 0.9, 0.1], [0.0, 0.0, 0.8]])
+    query /= np.linalg.norm(query, axis=1, keepdims=True)
+    s = place_scores(ref, query)
+    assert s["r1"] == pytest.approx(2 / 3)
+    assert 0.0 < s["auc"] < 2 / 3
+
+
+# ---- front ends and photometric augmentation
+
+
+def test_standardise_sets_the_channel_means_and_the_grey_spread():
+    rng = np.random.default_rng(0)
+    image = (rng.random((40, 50, 3)) * 160 + 40).astype(np.uint8)
+    out = normalise_input(image, "standardise").astype(np.float64)
+    assert np.allclose(out.reshape(-1, 3).mean(axis=0), 128.0, atol=1.0)
+    assert out.mean(axis=2).std() == pytest.approx(48.0, rel=0.03)
+    # a darker copy of the same scene (an illumination change) standardises to the same image
+    darker = (image.astype(np.float64) * 0.5).round().astype(np.uint8)
+    diff = np.abs(normalise_input(darker, "standardise").astype(int) - out).mean()
+    assert diff < 2.0
+
+
+def test_histeq_is_grey_and_ignores_a_monotone_change_of_brightness():
+    rng = np.random.default_rng(1)
+    grey = rng.choice(np.arange(0, 200, 4), (30, 30)).astype(np.uint8)
+    image = np.repeat(grey[:, :, None], 3, axis=2)
+    out = normalise_input(image, "histeq")
+    assert out.dtype == np.uint8 and (out[:, :, 0] == out[:, :, 1]).all()
+    brighter = (np.sqrt(image / 255.0) * 255.0).round().astype(np.uint8)  # strictly increasing
+    assert (normalise_input(brighter, "histeq") == out).all()
+    assert out.max() == 255  # stretched to the full range
+
+
+def test_lcn_removes_a_brightness_offset_and_a_contrast_gain():
+    rng = np.random.default_rng(6)
+    base = cv2.GaussianBlur(rng.random((96, 96)).astype(np.float32), (0, 0), 2) * 400
+    image = np.repeat(np.clip(base - base.mean() + 90, 0, 255)[:, :, None], 3, axis=2)
+    out = normalise_input(image.astype(np.uint8), "lcn")
+    assert out.dtype == np.uint8 and (out[:, :, 0] == out[:, :, 2]).all()
+    assert abs(float(out.mean()) - 128.0) < 8.0
+    shifted = normalise_input((image + 40).astype(np.uint8), "lcn")  # brighter: an offset
+    assert np.abs(shifted.astype(int) - out).mean() < 1.0
+    darker = normalise_input((image * 0.5).round().astype(np.uint8), "lcn")  # a gain
+    assert np.abs(darker.astype(int) - out).mean() < 3.0
+
+
+def test_clahe_and_unknown_front_ends():
+    image = np.random.default_rng(2).integers(0, 80, (32, 32, 3)).astype(np.uint8)
+    out = normalise_input(image, "clahe")
+    assert out.shape == image.shape and out.dtype == np.uint8 and out.std() > image.std()
+    assert normalise_input(image, "none") is image
+    with pytest.raises(ValueError, match="input_norm must be one of none, standardise"):
+        normalise_input(image, "equalise")
+
+
+def test_photometric_augmentation_is_seeded_and_off_by_default():
+    image = np.random.default_rng(3).integers(0, 255, (40, 40, 3)).astype(np.uint8)
+    plain = preprocess(image, 33, train=True, rng=np.random.default_rng(5), resize=40)
+    off = preprocess(
+        image, 33, train=True, rng=np.random.default_rng(5), resize=40, photometric=Photometric()
+    )
+    assert torch.equal(plain, off)  # no draws at all: the crops stay those of the default
+    jitter = Photometric(0.3, 0.3, 0.1, 0.1)
+    a = preprocess(
+        image, 33, train=True, rng=np.random.default_rng(5), resize=40, photometric=jitter
+    )
+    b = preprocess(
+        image, 33, train=True, rng=np.random.default_rng(5), resize=40, photometric=jitter
+    )
+    assert torch.equal(a, b) and not torch.equal(a, plain)
+    # never at evaluation
+    assert torch.equal(
+        preprocess(image, 33, resize=40, photometric=jitter), preprocess(image, 33, resize=40)
+    )
+
+
+def test_train_conf_photometric_is_checked_by_key():
+    with pytest.raises(ValueError, match="train.photometric: unknown key hue"):
+        T.merge_conf({"photometric": {"hue": 0.1}})
+    with pytest.raises(ValueError, match=r"train.photometric.gamma must lie in \[0, 1\)"):
+        T.merge_conf({"photometric": {"gamma": 2}})
+    assert T.merge_conf({"photometric": {"gamma": 0.2}})["photometric"] == {
+        "gamma": 0.2,
+        "contrast": 0.0,
+        "brightness": 0.0,
+        "colour": 0.0,
+    }
+
+
+# ---- the place validation during training
+
+
+@pytest.fixture(scope="module")
+def store(archive, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("curated") / "store"
+    curate_archive(resolve_curate_conf({"min_images": 2, "size": 64}), archive, out)
+    return out
+
+
+def test_training_measures_held_out_places_from_iteration_0(archive, store, tmp_path):
+    torch.set_num_threads(1)
+    st = read_store(store)
+    size, net = 67, "amosnet"
+    tf = CaffeTransform(67, tuple(NETWORKS[net].mean), False, 76, "standardise")
+    places = PlaceValidation(archive / "manifest.json", tf, ["conv5", "fc7"], size=st.size)
+    assert len(places) == 4 and places.conditions == ["dusk", "night", "winter", "fog"]
+    conf = T.merge_conf(
+        {"iterations": 4, "batch_size": 4, "val_every": 2, "checkpoint_every": 2, "lr": 0.001}
+    )
+    T.seed_everything(0)
+    model = build_network(net, num_classes=st.n_classes, input_size=size, init="kaiming")
+    before = places(model)
+    train_tf = CaffeTransform(67, tuple(NETWORKS[net].mean), True, 76, "standardise")
+    T.train(conf, model, st, tmp_path / "run", train_tf, tf, places=places)
+    with open(tmp_path / "run" / "places.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert sorted({int(r["iteration"]) for r in rows}) == [0, 2, 4]
+    assert {r["layer"] for r in rows} == {"conv5", "fc7"} and len(rows) == 3 * 2 * 4
+    first = {(r["layer"], r["condition"]): float(r["r1"]) for r in rows if r["iteration"] == "0"}
+    assert first == {(lay, c): before[lay][c]["r1"] for lay in before for c in before[lay]}
+    history = T.read_history(tmp_path / "run" / "history.csv")
+    assert [h["iteration"] for h in history] == [2, 4]
+    final = {
+        c: float(r["auc"])
+        for r in rows
+        if r["iteration"] == "4" and r["layer"] == "conv5"
+        for c in [r["condition"]]
+    }
+    assert history[-1]["place_night_auc"] == pytest.approx(final["night"])
+    for c in places.conditions:
+        assert 0.0 <= history[-1][f"place_{c}_r1"] <= 1.0
+
+
+# ---- the authors' mean image
+
+
+def test_read_mean_file_checks_the_shape(tmp_path):
+    from vprscale.deep.models import read_mean_file
+
+    np.save(tmp_path / "bad.npy", np.zeros((3, 227, 227)))
+    with pytest.raises(ValueError, match=r"bad\.npy: a mean image must be .* got shape"):
+        read_mean_file(tmp_path / "bad.npy")
+    np.save(tmp_path / "ok.npy", np.full((1, 3, 256, 256), 7.0))
+    assert read_mean_file(tmp_path / "ok.npy").shape == (3, 256, 256)
+
+
+@pytest.mark.skipif(not SHARED_MEAN.is_file(), reason="needs ../shared/data/weights")
+def test_the_authors_mean_image_is_subtracted_cropped_like_the_image(tmp_path):
+    from vprscale.deep.extract import mean_for
+    from vprscale.deep.models import init_model, load_model
+
+    conf = {
+        "model": "amosnet_authors",
+        "network": "amosnet",
+        "seed": 0,
+        "input_size": 227,
+        "init": "caffe",
+        "num_classes": 4,
+        "caffemodel": None,
+        "init_from": None,
+        "init_layers": [],
+        "weights": "random-init",
+        "mean_file": str(SHARED_MEAN),
+    }
+    init_model(conf, {"mean": str(SHARED_MEAN)}, tmp_path / "model.pt")
+    _, meta = load_model(tmp_path / "model.pt")
+    authors = np.load(SHARED_MEAN).astype(np.float32)
+    mean = mean_for(meta, 256)
+    assert np.array_equal(mean, authors)
+    image = np.random.default_rng(0).integers(0, 255, (256, 256, 3)).astype(np.uint8)
+    x = preprocess_batch([image], "amosnet", 227, mean=mean)[0].numpy()
+    expected = image[14:241, 14:241, ::-1].transpose(2, 0, 1) - authors[:, 14:241, 14:241]
+    assert np.allclose(x, expected, atol=1e-4)
+    # without the file: the per-channel fallback
+    assert mean_for({}, 256) is None
+    per_channel = preprocess_batch([image], "amosnet", 227)[0].numpy()
+    assert not np.allclose(per_channel, expected, atol=1.0)
+
+
+def test_val_transform_keeps_the_front_end():
+    t = val_transform("amosnet", 127, norm="histeq")
+    image = np.random.default_rng(4).integers(0, 255, (137, 137, 3)).astype(np.uint8)
+    x = t(image)
+    assert torch.allclose(
+        x[0], x[1] + float(NETWORKS["amosnet"].mean[1] - NETWORKS["amosnet"].mean[0])
+    )
+
+
+# ---- the config keys
+
+
+def _config() -> dict:
+    import yaml
+
+    return yaml.safe_load((Path(__file__).resolve().parents[1] / "config/config.yaml").read_text())
+
+
+def test_front_end_mean_file_and_holdout_keys_are_checked_by_name(tmp_path):
+    from vprscale.config import ConfigError
+    from vprscale.plan import resolve
+
+    config = _config()
+    config["models"]["amosnet"]["input_norm"] = "equalise"
+    with pytest.raises(ConfigError, match=r"models.amosnet.input_norm.*'equalise' is not one of"):
+        resolve(config)
+    config = _config()
+    config["models"]["amosnet"]["mean_file"] = str(tmp_path / "nowhere.npy")
+    with pytest.raises(ConfigError, match=r"models.amosnet.mean_file: .*nowhere.npy.* not an"):
+        resolve(config)
+    config = _config()
+    config["webcams"]["synthetic_amos"]["generate"]["holdout_cameras"] = -1
+    with pytest.raises(ConfigError, match=r"holdout_cameras"):
+        resolve(config)
+
+
+def test_a_model_trained_on_an_archive_with_holdout_places_is_validated_on_them():
+    from vprscale.plan import resolve
+
+    config = _config()
+    config["webcams"]["synthetic_amos"]["generate"]["holdout_cameras"] = 8
+    plan = resolve(config)
+    assert plan.holdout_file("synthetic_amos") == "resources/webcams/synthetic_amos/manifest.json"
+    assert plan.holdout_file("fractaldb") is None
+    config = _config()
+    config["webcams"]["synthetic_amos"]["generate"]["holdout_cameras"] = 0
+    assert resolve(config).holdout_file("synthetic_amos") is None
