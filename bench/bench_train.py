@@ -4,7 +4,8 @@
                                 [--workers 0,2] [--device cpu|cuda] [--amp] [--channels-last]
                                 [--repeats 3] [--quick]
 
-Network: ``vprscale.deep.nets.build_network("amosnet", 16)`` (AlexNet-style, 227x227 input) when
+Network: ``vprscale.deep.nets.build_network("amosnet", 16)`` (AlexNet-style, ``--input-size``
+input, 227 by default; ``--norm`` its front end, e.g. the offline configs' 127 and lcn) when
 ``vprscale.deep.nets`` is importable, else a small AlexNet-shaped net defined here. Rows of the
 table:
 
@@ -54,6 +55,12 @@ def parse_args(argv=None):
         "--quick", action="store_true", help="batch 8, 3 iterations, 1 warm-up, 2 rounds"
     )
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--input-size", type=int, default=227, help="crop side (the offline configs: 127)"
+    )
+    p.add_argument(
+        "--norm", default="none", help="the models' input_norm front end (config/scale.yaml: lcn)"
+    )
     args = p.parse_args(argv)
     if args.quick:
         args.batch, args.iters, args.warmup, args.repeats = 8, 3, 1, 2
@@ -110,8 +117,14 @@ def build_model():
         from vprscale.deep.nets import build_network, train_transform, val_transform
     except ImportError:
         return SmallAlexNet(), simple_transform(True), simple_transform(False), "small AlexNet"
-    model = build_network("amosnet", N_CLASSES)
-    return model, train_transform("amosnet"), val_transform("amosnet"), "amosnet"
+    size = ARGS.input_size
+    model = build_network("amosnet", N_CLASSES, input_size=size, init="kaiming")
+    return (
+        model,
+        train_transform("amosnet", size, norm=ARGS.norm),
+        val_transform("amosnet", size, norm=ARGS.norm),
+        f"amosnet at {size} px, input_norm {ARGS.norm}",
+    )
 
 
 class simple_transform:  # noqa: N801 (used like a function)
@@ -235,7 +248,7 @@ def main():
     gen = torch.Generator().manual_seed(ARGS.seed)
     batches = [
         (
-            torch.randn(ARGS.batch, 3, INPUT_SIZE, INPUT_SIZE, generator=gen),
+            torch.randn(ARGS.batch, 3, ARGS.input_size, ARGS.input_size, generator=gen),
             torch.randint(0, N_CLASSES, (ARGS.batch,), generator=gen),
         )
         for _ in range(ARGS.warmup + ARGS.iters)

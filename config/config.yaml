@@ -35,6 +35,8 @@ webcams:
       months: ["2014-02", "2014-08"]   # like SPED: February and August 2014
       black_fraction: 0.05        # pitch-black frames for curation to remove
       corrupt_fraction: 0.04      # truncated or garbage files for curation to remove
+      holdout_cameras: 32         # held-out places (never a class): each trained model's
+                                  # validation of invariance, per condition (history.csv)
 
 fractals:                         # formula-driven pre-training data (FractalDB-style, offline)
   fractaldb:                      # -> resources/fractals/fractaldb/, the stand-in for ImageNet
@@ -57,24 +59,28 @@ train:                            # shared by every model with train_on. The pap
   val_every: 100
   checkpoint_every: 100
 
-models:                           # name -> architecture and where its weights come from
+models:                           # name -> architecture and where its weights come from; every
+  # model has the lcn front end (local contrast normalisation of the grey image, chosen on the
+  # held-out places: it alone lifts random-init conv5 from 0.14 to 1.00 R@1 on held-out dusk),
+  # and each control its trained model's, so that trained-vs-control measures training alone
   fractal_caffenet:               # CaffeNet pre-trained on fractals: the offline CaffeNet row
-    {network: caffenet, input_size: 127, init: kaiming, train_on: fractaldb}
+    {network: caffenet, input_size: 127, init: kaiming, input_norm: lcn, train_on: fractaldb}
   amosnet:                        # AMOSNet: trained from scratch on the curated webcams
-    {network: amosnet, input_size: 127, init: kaiming, train_on: synthetic_amos}
+    {network: amosnet, input_size: 127, init: kaiming, input_norm: lcn, train_on: synthetic_amos}
   hybridnet:                      # HybridNet: conv1-5 from the fractal CaffeNet, then trained
     network: hybridnet
     input_size: 127
     init: kaiming
+    input_norm: lcn
     init_from: fractal_caffenet
     init_layers: [conv1, conv2, conv3, conv4, conv5]
     train_on: synthetic_amos
   # controls: the initial weights, never trained. amosnet_random has amosnet's seed (so its
   # starting point); caffenet_random its own seed, since CaffeNet's conv1-5 are AMOSNet's shapes
   # and the same seed would give the same conv1-conv5 weights
-  amosnet_random: {network: amosnet, input_size: 127, init: kaiming}
-  hybridnet_random: {network: hybridnet, input_size: 127, init: kaiming, seed: 1}
-  caffenet_random: {network: caffenet, input_size: 127, init: kaiming, seed: 2}
+  amosnet_random: {network: amosnet, input_size: 127, init: kaiming, input_norm: lcn}
+  hybridnet_random: {network: hybridnet, input_size: 127, init: kaiming, input_norm: lcn, seed: 1}
+  caffenet_random: {network: caffenet, input_size: 127, init: kaiming, input_norm: lcn, seed: 2}
 
 cnn:                              # features of every model at every layer, "no encoding"
   layers: null                    # null = all: conv3..conv6, fc7, fc8 (fc6 for CaffeNet)

@@ -89,6 +89,12 @@ def expand_scaling(config: dict) -> dict[str, dict]:
             "n_cameras": point["cameras"],
             "seed": int(sc["seed"]),
         }
+    cnn = config.get("cnn") or {}
+    if cnn.get("models"):  # an explicit list: the study's models are evaluated too
+        cnn["models"] = [
+            *cnn["models"],
+            *(m for m in scaling_models(config) if m not in cnn["models"]),
+        ]
     clash = sorted(
         set(subsets) & (set(config.get("webcams", {})) | set(config.get("fractals", {})))
     )
