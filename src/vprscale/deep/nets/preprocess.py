@@ -31,8 +31,9 @@ for training, references and queries: ``none`` (Caffe's, the default), ``standar
 channel to mean 128 and the image's grey standard deviation to 48), ``histeq`` (grey histogram
 equalisation, three equal channels), ``clahe`` (CLAHE on the L* channel of CIELAB) or ``lcn``
 (local contrast normalisation of the grey image: a slight noise blur, then each pixel less its
-Gaussian neighbourhood's mean over that neighbourhood's standard deviation, three equal
-channels; see :data:`LCN_SIGMA_FRACTION`). For
+Gaussian neighbourhood's mean over that neighbourhood's standard deviation, the neighbourhood
+fields computed at a lower resolution; three equal channels; see :data:`LCN_SIGMA_FRACTION`).
+For
 training, photometric augmentation (``photometric``, :class:`Photometric`) draws a random gamma,
 contrast, brightness and per-channel gain first, as the common training recipes' colour jitter.
 
@@ -104,11 +105,11 @@ def normalise_input(image: np.ndarray, norm: str = "none") -> np.ndarray:
         return np.repeat(grey[:, :, None], 3, axis=2)
     if norm == "lcn":
         side = min(image.shape[:2])
-        grey = image.astype(np.float32).mean(axis=2)
+        grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY).astype(np.float32)
         grey = cv2.GaussianBlur(grey, (0, 0), side * LCN_BLUR_FRACTION)
         sigma = side * LCN_SIGMA_FRACTION
-        centred = grey - cv2.GaussianBlur(grey, (0, 0), sigma)
-        spread = np.sqrt(cv2.GaussianBlur(centred * centred, (0, 0), sigma))
+        centred = grey - _smooth(grey, sigma)
+        spread = np.sqrt(_smooth(centred * centred, sigma))
         out = centred / np.maximum(spread, LCN_FLOOR) * STANDARD_STD + 128.0
         out = np.clip(out + 0.5, 0, 255).astype(np.uint8)
         return np.repeat(out[:, :, None], 3, axis=2)
@@ -118,6 +119,21 @@ def normalise_input(image: np.ndarray, norm: str = "none") -> np.ndarray:
         lab[:, :, 0] = clahe.apply(np.ascontiguousarray(lab[:, :, 0]))
         return cv2.cvtColor(lab, cv2.COLOR_LAB2RGB)
     raise ValueError(f"input_norm must be one of {', '.join(INPUT_NORMS)}, got {norm!r}")
+
+
+def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """A Gaussian blur of ``sigma`` px computed at 1/k of the resolution (k = sigma // 2, so the
+    small image's sigma is at least 2 px) and upsampled bilinearly: the same smooth field as a
+    full-resolution blur for a fifth of the cost (the training loader applies it per sample)."""
+    import cv2
+
+    k = max(1, int(sigma // 2))
+    if k == 1:
+        return cv2.GaussianBlur(x, (0, 0), sigma)
+    h, w = x.shape
+    small = cv2.resize(x, (max(1, w // k), max(1, h // k)), interpolation=cv2.INTER_AREA)
+    small = cv2.GaussianBlur(small, (0, 0), sigma / k)
+    return cv2.resize(small, (w, h), interpolation=cv2.INTER_LINEAR)
 
 
 @dataclass(frozen=True)
