@@ -313,6 +313,10 @@ def test_front_end_mean_file_and_holdout_keys_are_checked_by_name(tmp_path):
     with pytest.raises(ConfigError, match=r"models.amosnet.mean_file: .*nowhere.npy.* not an"):
         resolve(config)
     config = _config()
+    config["train"]["place_layer"] = "conv7"
+    with pytest.raises(ConfigError, match=r"train.place_layer \(model amosnet\): 'conv7'"):
+        resolve(config)
+    config = _config()
     config["webcams"]["synthetic_amos"]["generate"]["holdout_cameras"] = -1
     with pytest.raises(ConfigError, match=r"holdout_cameras"):
         resolve(config)

@@ -637,9 +637,26 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
     plan.extract_layers = {m: cnn_layers(config, m) for m in plan.cnn_models}
     try:
         _restrict_scaling_rows(plan, points)
+        _check_place_layers(plan)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     return plan
+
+
+def _check_place_layers(plan: Plan) -> None:
+    """A model validated on held-out places must have its ``train.place_layer``."""
+    from vprscale.deep.nets import NETWORKS
+
+    for model, conf in plan.train_confs.items():
+        spec = plan.models[model]
+        if plan.holdout_file(spec.train_on) is None:
+            continue
+        layers = NETWORKS[spec.network].feature_layers
+        if conf["place_layer"] not in layers:
+            raise ValueError(
+                f"config key train.place_layer (model {model}): {conf['place_layer']!r} is not a "
+                f"layer of {spec.network}; expected one of {', '.join(layers)}"
+            )
 
 
 def _restrict_scaling_rows(plan: Plan, points: dict[str, dict]) -> None:
