@@ -1,5 +1,6 @@
 """The deep branch end to end on a tiny config: curate -> train -> extract -> cnn rows."""
 
+import csv
 import json
 from pathlib import Path
 
@@ -9,6 +10,7 @@ import pytest
 import yaml
 from test_workflow import read_table, snakemake, write_config
 
+from vprscale.deep.store import read_store, subset_cameras
 from vprscale.synthetic.routes import MAX_SEED
 from vprscale.synthetic.webcams import WORLD_SEED_OFFSET, camera_world_seeds
 
@@ -36,6 +38,7 @@ TINY_DEEP = {
                 "n_cameras": 3,
                 "images_per_camera": 10,
                 "image_size": [64, 48],
+                "holdout_cameras": 3,
             },
         }
     },
@@ -66,6 +69,13 @@ TINY_DEEP = {
     },
     "cnn": {"batch_size": 4},
     "methods": ["sad", "cnn"],
+    # the scaling study rides on the same run (tests/test_scaling.py checks its outputs)
+    "scaling": {
+        "model": "hybridnet",
+        "cameras": [2],
+        "train": {"iterations": 2},
+        "rows": [{"layer": "conv5", "encoder": "none"}],
+    },
 }
 
 
@@ -79,6 +89,7 @@ def deep_run(tmp_path_factory):
 
 def test_cnn_rows_for_every_model_and_layer_with_their_weights(deep_run):
     rows = [r for r in read_table(deep_run / "results/tables/auc.csv") if r["method"] == "cnn"]
+    rows = [r for r in rows if "trained:cams_c" not in r["weights"]]  # the scaling study
     got = {(r["network"], r["layer"], r["weights"]) for r in rows}
     assert got == {
         *(("caffenet", layer, "fractal-pretrain") for layer in FC6),
@@ -88,6 +99,48 @@ def test_cnn_rows_for_every_model_and_layer_with_their_weights(deep_run):
     for r in rows:
         assert r["encoder"] == "none" and r["n_queries"] == "10"
         assert 0.0 <= float(r["auc"]) <= float(r["recall_at_1"]) + 1e-9
+
+
+# ---- the scaling study and the held-out places (TINY_DEEP's scaling: section)
+
+
+def test_the_study_trains_each_subset_and_tables_it(deep_run):
+    with open(deep_run / "results/tables/scaling.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["model"] for r in rows] == ["hybridnet_c2", "hybridnet_call"]
+    full = read_store(deep_run / "results/curated/cams")
+    assert [int(r["cameras"]) for r in rows] == [2, full.n_classes]
+    assert all(r["iterations"] == "2" for r in rows)
+    key = "tiny:night@conv5/none"
+    for r in rows:
+        for c in ("dusk", "night", "winter", "fog"):
+            assert 0.0 <= float(r[f"heldout_{c}_r1"]) <= 1.0
+            assert 0.0 <= float(r[f"init_{c}_r1"]) <= 1.0
+        assert 0.0 <= float(r[f"{key}_low"]) <= float(r[key]) <= float(r[f"{key}_high"]) <= 1.0
+    assert "held-out night R@1 / AUC (init)" in (deep_run / "results/tables/scaling.md").read_text()
+    assert (deep_run / "results/figures/scaling.png").stat().st_size > 1000
+    # nested subsets of the curated archive's cameras; "all" is every camera
+    two, every = (read_store(deep_run / f"results/curated/cams_c{k}") for k in ("2", "all"))
+    assert set(two.cameras) < set(every.cameras) == set(full.cameras)
+    assert two.cameras == subset_cameras(full, 2)
+    assert set(subset_cameras(full, 1)) <= set(subset_cameras(full, 2))  # nested
+    # the study's rows only (conv5, encoder none), each with its own weights label
+    auc = read_table(deep_run / "results/tables/auc.csv")
+    study = [r for r in auc if "trained:cams_c" in r["weights"]]
+    assert {(r["layer"], r["encoder"]) for r in study} == {("conv5", "none")}
+    assert {r["weights"] for r in study} == {
+        f"fractal-pretrain+trained:cams_c{k}" for k in ("2", "all")
+    }
+
+
+def test_training_records_the_held_out_places(deep_run):
+    history = read_table(deep_run / "results/models/hybridnet/history.csv")
+    assert "place_night_r1" in history[0] and len(history) == 2
+    places = read_table(deep_run / "results/models/hybridnet/places.csv")
+    assert {r["iteration"] for r in places} == {"0", "2", "4"}
+    assert {r["condition"] for r in places} == {"dusk", "night", "winter", "fog"}
+    # a model trained on fractals has no held-out places: places.csv is the header alone
+    assert read_table(deep_run / "results/models/frac_caffenet/places.csv") == []
 
 
 def test_feature_cache_layout(deep_run):
