@@ -102,3 +102,17 @@ def test_downloadable_dataset_needs_no_root():
     config = default_config()
     config["datasets"] = {"gp": {"kind": "gardens_point"}}
     validate_config(copy.deepcopy(config))
+
+
+@pytest.mark.parametrize("name", sorted(p.name for p in (REPO / "config").glob("*.yaml")))
+def test_every_shipped_config_resolves(name, monkeypatch):
+    """Each config/*.yaml resolves to a plan (the checks a DAG build runs), so that an example
+    config cannot rot; one that reads ../shared/data needs it beside the repository."""
+    from vprscale.plan import resolve
+
+    text = (REPO / "config" / name).read_text()
+    if "../shared/data" in text and not (REPO.parent / "shared" / "data").is_dir():
+        pytest.skip("needs ../shared/data beside the repository")
+    monkeypatch.chdir(REPO)
+    plan = resolve(yaml.safe_load(text))
+    assert plan.pairs
