@@ -151,12 +151,18 @@ def _garbage_bytes(rng: np.random.Generator) -> bytes:
             return data.tobytes()
 
 
+def _world_draws(cam_rng: np.random.Generator) -> tuple[float, int]:
+    """A camera's first two draws: its position along the street and its world's seed."""
+    s = float(cam_rng.uniform(20.0, 80.0))
+    return s, WORLD_SEED_OFFSET + int(cam_rng.integers(2**31))
+
+
 def _camera_world(cam_rng: np.random.Generator, width: int) -> tuple[World, Camera]:
     """A fixed camera's world and pose, drawn from its own generator (in this order: the
     position along the street, the world seed, then lateral offset, height, focal length,
     horizon and aim)."""
-    s = float(cam_rng.uniform(20.0, 80.0))
-    world = World.generate(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)), s)
+    s, world_seed = _world_draws(cam_rng)
+    world = World.generate(world_seed, s)
     pose = Camera(
         s=s,
         lateral=float(cam_rng.uniform(-5.0, 5.0)),
@@ -385,9 +391,7 @@ def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:
     conf = resolve_webcam_conf(conf)
     seeds = []
     for k in range(conf["n_cameras"]):
-        cam_rng = np.random.default_rng([conf["seed"], 2014, 1 + k])
-        cam_rng.uniform(20.0, 80.0)
-        seeds.append(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)))
+        seeds.append(_world_draws(np.random.default_rng([conf["seed"], 2014, 1 + k]))[1])
     return seeds
 
 
@@ -396,9 +400,7 @@ def holdout_world_seeds(conf: dict[str, Any] | None) -> list[int]:
     conf = resolve_webcam_conf(conf)
     seeds = []
     for k in range(conf["holdout_cameras"]):
-        cam_rng = _holdout_rng(conf, k)
-        cam_rng.uniform(20.0, 80.0)
-        seeds.append(WORLD_SEED_OFFSET + int(cam_rng.integers(2**31)))
+        seeds.append(_world_draws(_holdout_rng(conf, k))[1])
     return seeds
 
 
