@@ -5,6 +5,9 @@ VENV := .venv
 BIN := $(VENV)/bin
 CORES ?= all
 SNAKEMAKE_ARGS ?=
+# test files run in parallel worker processes, one file per worker (its module fixtures, such as
+# a tiny workflow run, are built once); PYTEST_ARGS= runs them in this process, one by one
+PYTEST_ARGS ?= -n auto --dist loadfile
 
 .PHONY: run test lint format venv clean-results bench
 
@@ -32,7 +35,7 @@ format: venv
 	$(BIN)/snakefmt workflow
 
 test: venv lint
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q $(PYTEST_ARGS)
 
 bench: venv
 	$(BIN)/python bench/bench_seqslam.py
