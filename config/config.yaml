@@ -66,7 +66,12 @@ models:                           # name -> architecture and where its weights c
   fractal_caffenet:               # CaffeNet pre-trained on fractals: the offline CaffeNet row
     {network: caffenet, input_size: 127, init: kaiming, input_norm: lcn, train_on: fractaldb}
   amosnet:                        # AMOSNet: trained from scratch on the curated webcams
-    {network: amosnet, input_size: 127, init: kaiming, input_norm: lcn, train_on: synthetic_amos}
+    network: amosnet
+    input_size: 127
+    init: kaiming
+    input_norm: lcn
+    train_on: synthetic_amos
+    train: {select: places}       # model.pt: the pass (100, 200 or 300) best on held-out places
   hybridnet:                      # HybridNet: conv1-5 from the fractal CaffeNet, then trained
     network: hybridnet
     input_size: 127
@@ -75,6 +80,7 @@ models:                           # name -> architecture and where its weights c
     init_from: fractal_caffenet
     init_layers: [conv1, conv2, conv3, conv4, conv5]
     train_on: synthetic_amos
+    train: {select: places}
   # controls: the initial weights, never trained. amosnet_random has amosnet's seed (so its
   # starting point); caffenet_random its own seed, since CaffeNet's conv1-5 are AMOSNet's shapes
   # and the same seed would give the same conv1-conv5 weights

@@ -25,6 +25,7 @@ from vprscale.deep.nets.preprocess import (
     val_transform,
 )
 from vprscale.deep.store import read_store
+from vprscale.deep.train.checkpoint import read_model_file
 from vprscale.deep.train.places import PlaceValidation, place_scores, read_places
 from vprscale.synthetic.webcams import (
     HOLDOUT_CONDITIONS,
@@ -333,3 +334,89 @@ def test_a_model_trained_on_an_archive_with_holdout_places_is_validated_on_them(
     config = _config()
     config["webcams"]["synthetic_amos"]["generate"]["holdout_cameras"] = 0
     assert resolve(config).holdout_file("synthetic_amos") is None
+
+
+class ScriptedPlaces:
+    """A stand-in for PlaceValidation whose conv5 AUCs follow a script, pass by pass (the real
+    one is tested above): ``night`` and ``winter`` per pass, iteration 0 first."""
+
+    conditions = ["night", "winter"]
+    layers = ["conv5"]
+
+    def __init__(self, script):
+        self.script, self.calls = list(script), 0
+
+    def __len__(self):
+        return 3
+
+    def __call__(self, model, device="cpu"):
+        night, winter = self.script[self.calls]
+        self.calls += 1
+        return {
+            "conv5": {
+                "night": {"r1": night, "auc": night},
+                "winter": {"r1": winter, "auc": winter},
+            }
+        }
+
+
+def _select_run(store, out, iterations, select, script=None, conditions=()):
+    st = read_store(store)
+    tf = CaffeTransform(67, tuple(NETWORKS["amosnet"].mean), False, 76, "standardise")
+    conf = T.merge_conf(
+        {
+            "iterations": iterations,
+            "batch_size": 4,
+            "val_every": 2,
+            "checkpoint_every": 2,
+            "lr": 0.001,
+            "select": select,
+            "select_conditions": list(conditions),
+        }
+    )
+    T.seed_everything(0)
+    model = build_network("amosnet", num_classes=st.n_classes, input_size=67, init="kaiming")
+    places = ScriptedPlaces(script) if script else None
+    summary = T.train(conf, model, st, out, tf, tf, places=places)
+    return summary, read_model_file(out / "model.pt")[0]
+
+
+def test_select_places_keeps_the_best_held_out_pass_never_iteration_0(store, tmp_path):
+    torch.set_num_threads(1)
+    # mean AUC per pass: iteration 0 would win (0.9) but is the control; then 0.3, 0.7, 0.5
+    script = [(0.9, 0.9), (0.2, 0.4), (0.6, 0.8), (0.5, 0.5)]
+    summary, chosen = _select_run(store, tmp_path / "sel", 6, "places", script)
+    assert summary["selected_iteration"] == 4
+    assert summary["selected_score"] == pytest.approx(0.7)
+    _, reference = _select_run(store, tmp_path / "four", 4, "last")  # the first 4 iterations
+    _, last = _select_run(store, tmp_path / "six", 6, "last")
+    assert all(torch.equal(chosen[k], reference[k]) for k in chosen)
+    assert not all(torch.equal(chosen[k], last[k]) for k in chosen)
+    # select_conditions [winter]: passes 2 and 4 tie at 0.5, and a tie keeps the earlier one
+    tie = [(0.1, 0.1), (0.5, 0.5), (0.5, 0.5), (0.4, 0.4)]
+    summary, _ = _select_run(store, tmp_path / "tie", 6, "places", tie, ["winter"])
+    assert summary["selected_iteration"] == 2
+
+
+def test_select_places_needs_held_out_places_and_known_conditions(store, tmp_path):
+    with pytest.raises(ValueError, match="train.select is 'places' but the run has no held-out"):
+        _select_run(store, tmp_path / "a", 2, "places")
+    with pytest.raises(ValueError, match=r"train.select_conditions: fog not among"):
+        _select_run(store, tmp_path / "b", 2, "places", [(0.1, 0.1)] * 3, ["fog"])
+    with pytest.raises(ValueError, match="train.select must be one of last, places"):
+        T.merge_conf({"select": "best"})
+
+
+def test_selection_on_held_out_places_needs_an_archive_with_them():
+    from vprscale.config import ConfigError
+    from vprscale.plan import resolve
+
+    config = _config()
+    assert resolve(config).train_confs["amosnet"]["select"] == "places"  # the default run's
+    config["webcams"]["synthetic_amos"]["generate"]["holdout_cameras"] = 0
+    with pytest.raises(ConfigError, match=r"train.select \(model amosnet\): 'places' selects"):
+        resolve(config)
+    config = _config()
+    config["train"]["select"] = "places"  # fractal_caffenet's fractals have no held-out places
+    with pytest.raises(ConfigError, match=r"model fractal_caffenet.*'fractaldb' has none"):
+        resolve(config)

@@ -644,12 +644,20 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
 
 
 def _check_place_layers(plan: Plan) -> None:
-    """A model validated on held-out places must have its ``train.place_layer``."""
+    """A model validated on held-out places must have its ``train.place_layer``; one selected
+    on them (``train.select: places``) must have held-out places."""
     from vprscale.deep.nets import NETWORKS
 
     for model, conf in plan.train_confs.items():
         spec = plan.models[model]
         if plan.holdout_file(spec.train_on) is None:
+            if conf["select"] == "places":
+                raise ValueError(
+                    f"config key train.select (model {model}): 'places' selects the weights on "
+                    f"held-out places, but its training data {spec.train_on!r} has none (a "
+                    "synthetic webcam archive with generate.holdout_cameras has them; else set "
+                    f"models.{model}.train.select: last)"
+                )
             continue
         layers = NETWORKS[spec.network].feature_layers
         if conf["place_layer"] not in layers:

@@ -100,7 +100,6 @@ from typing import Any
 
 import torch
 from torch import nn
-from torch.nn.utils import skip_init
 
 # ---- the layer list -----------------------------------------------------------------------------
 
@@ -248,6 +247,16 @@ def _init_layer(spec: Conv | FC, module: nn.Module, init: str) -> None:
 # ---- the module ---------------------------------------------------------------------------------
 
 
+def _uninitialised(cls: type[nn.Module], *args: Any, **kwargs: Any) -> nn.Module:
+    """``cls(*args, **kwargs)`` with uninitialised parameters (``_init_layer`` fills them): built
+    on the meta device, then given empty CPU tensors. Like ``torch.nn.utils.skip_init``, without
+    its ``to_empty`` (whose first call imports torch.fx's symbolic shapes: 0.8 s per process)."""
+    module = cls(*args, device="meta", **kwargs)
+    for name, param in list(module.named_parameters(recurse=False)):
+        setattr(module, name, nn.Parameter(torch.empty(param.shape, dtype=param.dtype)))
+    return module
+
+
 class InputScale(nn.Module):
     """Multiply the input by a constant (Caffe's ``transform_param.scale``); no parameters."""
 
@@ -308,8 +317,8 @@ class AlexNetStyle(nn.Module):
             if spec.name in self.layer_specs:
                 raise ValueError(f"{name}: layer name {spec.name!r} used twice")
             if isinstance(spec, Conv):
-                # skip_init: _init_layer below initialises every conv/fc layer once
-                module: nn.Module = skip_init(
+                # _init_layer below initialises every conv/fc layer once
+                module: nn.Module = _uninitialised(
                     nn.Conv2d,
                     channels,
                     spec.out,
@@ -324,7 +333,7 @@ class AlexNetStyle(nn.Module):
                     flat = self._conv_output_size(input_size)
                     self.add_module("flatten", nn.Flatten(1))
                 out = num_classes if spec.out is None else spec.out
-                module = skip_init(nn.Linear, flat, out)
+                module = _uninitialised(nn.Linear, flat, out)
                 flat = out
             elif isinstance(spec, ReLU):
                 module = nn.ReLU(inplace=True)

@@ -108,6 +108,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 import torch.distributed as dist
 from torch import nn
@@ -120,6 +121,7 @@ from vprscale.deep.train.checkpoint import (
     resolve_resume,
     restore_rng,
     save_checkpoint,
+    save_torch,
     save_trained,
 )
 from vprscale.deep.train.conf import (
@@ -158,7 +160,7 @@ from vprscale.deep.train.outputs import (
     yaml_text,
 )
 from vprscale.defaults import as_int
-from vprscale.io import save_text
+from vprscale.io import load_torch, save_text
 from vprscale.log import logger
 
 __all__ = [
@@ -223,6 +225,7 @@ def train(
     store = store if isinstance(store, CuratedStore) else read_store(store)
     num_workers = as_int(num_workers, "num_workers", 0)
     out = Path(out_dir)
+    _check_select(conf, places)
     env = setup_distributed(device)
     try:
         start = resolve_resume(out, conf, store.summary(), env, resume=resume, inputs=inputs)
@@ -257,12 +260,16 @@ def train(
         summary = _summary(state, time.perf_counter() - t_start)
         if env.is_main:
             _write_history(state)
+            _load_selected(state)
             save_trained(state, summary, meta)
             state.log.info(
-                "trained %d iterations: val top-1 %.3f, %s",
+                "trained %d iterations: val top-1 %.3f, %s holds the weights of iteration %d "
+                "(train.select %s)",
                 state.conf["iterations"],
                 summary["val_top1"],
                 out / "model.pt",
+                summary["selected_iteration"],
+                state.conf["select"],
             )
         barrier(env)  # no rank returns before model.pt exists
         return summary
@@ -524,6 +531,7 @@ def _loop(state: TrainState, sampler: StreamBatchSampler, train_loader, val_load
             }
             if state.place_val is not None and env.is_main:
                 row.update(_validate_places(state))
+                _consider_best(state, row)
             state.history.append(row)
             state.log.info(
                 "iteration %d/%d (epoch %d): lr %.3g, train loss %.4f top-1 %.3f, val loss %.4f "
@@ -571,6 +579,65 @@ def _validate_places(state: TrainState) -> dict:
     return row
 
 
+def _check_select(conf: Mapping[str, Any], places: Any) -> None:
+    """``train.select: places`` needs held-out places with the ``select_conditions``."""
+    if conf["select"] != "places":
+        return
+    if places is None:
+        raise ValueError(
+            "train.select is 'places' but the run has no held-out places (give the webcam "
+            "archive holdout_cameras, or use train.select: last)"
+        )
+    unknown = [c for c in conf["select_conditions"] if c not in places.conditions]
+    if unknown:
+        raise ValueError(
+            f"train.select_conditions: {', '.join(unknown)} not among the held-out conditions "
+            f"({', '.join(places.conditions)})"
+        )
+
+
+def _select_score(state: TrainState, row: Mapping[str, Any]) -> float:
+    conditions = state.conf["select_conditions"] or state.place_val.conditions
+    return float(np.mean([row[f"place_{c}_auc"] for c in conditions]))
+
+
+def _consider_best(state: TrainState, row: Mapping[str, Any]) -> None:
+    """``train.select: places``: keep this pass's weights in ``best.pt`` when their held-out
+    score beats the best so far (the earliest pass wins a tie)."""
+    if state.conf["select"] != "places":
+        return
+    score = _select_score(state, row)
+    if state.best is not None and not score > state.best["score"]:
+        return
+    save_torch(
+        state.out / "best.pt",
+        {"iteration": state.iteration, "score": score, "state_dict": state.module.state_dict()},
+    )
+    state.best = {"iteration": state.iteration, "score": score}
+    state.log.info(
+        "iteration %d: held-out score %.4f (mean AUC at %s) is the best so far: best.pt",
+        state.iteration,
+        score,
+        state.conf["place_layer"],
+    )
+
+
+def _load_selected(state: TrainState) -> None:
+    """The weights model.pt keeps into ``state.module``: the best pass's (``best.pt``) with
+    ``train.select: places``, else the final ones as they are."""
+    if state.conf["select"] != "places":
+        return
+    if state.best is None:
+        raise RuntimeError(f"{state.out}: train.select is 'places' but no pass was validated")
+    best = load_torch(state.out / "best.pt", "best weights")
+    if best["iteration"] != state.best["iteration"]:
+        raise RuntimeError(
+            f"{state.out / 'best.pt'} holds iteration {best['iteration']}, the checkpoint's "
+            f"best is iteration {state.best['iteration']}: delete the folder and retrain"
+        )
+    state.module.load_state_dict(best["state_dict"])
+
+
 def _write_history(state: TrainState) -> None:
     write_history(state.out / "history.csv", state.history)
     write_places(state.out / "places.csv", state.places)  # header only without held-out places
@@ -581,6 +648,7 @@ def _write_history(state: TrainState) -> None:
             title=str(state.out.name),
             places=state.places,
             place_layer=state.conf["place_layer"],
+            selected=state.best["iteration"] if state.best else None,
         )
 
 
@@ -600,6 +668,12 @@ def _summary(state: TrainState, wall_seconds: float) -> dict:
         "world_size": state.env.world_size,
         "device": str(state.env.device),
         "resumed_from": state.resumed_from,
+        "selected_iteration": (
+            state.best["iteration"]
+            if state.conf["select"] == "places" and state.best
+            else state.iteration
+        ),
+        "selected_score": state.best["score"] if state.best else None,
         "conf": state.conf,
         "store": state.store.summary(),
         "git_revision": state.git["revision"],

@@ -50,6 +50,7 @@ OUTPUT_FILES = (
     "history.csv",
     "places.csv",
     "curves.png",
+    "best.pt",
     "model.pt",
 )
 INPUTS_FILE = "train_inputs.json"
@@ -135,6 +136,7 @@ class TrainState:
     history: list[dict] = field(default_factory=list)
     places: list[dict] = field(default_factory=list)  # places.csv rows (held-out places)
     place_val: Any = None  # vprscale.deep.train.places.PlaceValidation, or None
+    best: dict | None = None  # train.select "places": iteration and score of best.pt's weights
     carried: dict | None = None  # global partial sums of the epoch resumed inside (rank 0)
     resumed_from: int | None = None
     seconds: float = 0.0  # training time, checkpoints left out
@@ -150,6 +152,7 @@ class TrainState:
         self.iteration, self.epoch = ckpt["iteration"], ckpt["epoch"]
         self.history = list(ckpt["history"])
         self.places = list(ckpt.get("places") or [])
+        self.best = ckpt.get("best")
         self.carried = ckpt["epoch_stats"] if self.env.rank == 0 else None
         val_every, iterations = self.conf["val_every"], self.conf["iterations"]
         first, end = (self.epoch * val_every, min((self.epoch + 1) * val_every, iterations))
@@ -199,6 +202,7 @@ def save_checkpoint(state: TrainState, iteration: int, stats=None) -> None:
             "epoch_stats": epoch_stats,
             "history": state.history,
             "places": state.places,
+            "best": state.best,
             "conf": state.conf,
             "store": state.store.summary(),
             "world_size": env.world_size,

@@ -53,6 +53,12 @@ DEFAULT_TRAIN_CONF: dict[str, Any] = {
     # The layer whose held-out place recognition goes into history.csv (every layer's goes into
     # places.csv), when the run has held-out places (vprscale.deep.train.places).
     "place_layer": "conv5",
+    # Which weights model.pt keeps: "last" (the paper: those of the final iteration) or
+    # "places": those of the validation pass with the highest mean held-out AUC at place_layer
+    # over select_conditions (every held-out condition when empty). Iteration 0 (the initial
+    # weights, the random-init control) is never selected. "places" needs held-out places.
+    "select": "last",
+    "select_conditions": [],
 }
 
 # Keys a resumed run must share with its checkpoint (they change the weights or the history).
@@ -70,7 +76,10 @@ RESULT_KEYS = (
     "amp",
     "amp_dtype",
     "photometric",
+    "select",
+    "select_conditions",
 )
+SELECT_MODES = ("last", "places")
 PHOTOMETRIC_KEYS = ("gamma", "contrast", "brightness", "colour")
 
 AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
@@ -125,6 +134,19 @@ def merge_conf(conf: Mapping[str, Any] | None = None) -> dict:
     c["photometric"] = merged
     if not isinstance(c["place_layer"], str) or not c["place_layer"]:
         raise ValueError(f"train.place_layer must be a layer name, got {c['place_layer']!r}")
+    if c["select"] not in SELECT_MODES:
+        raise ValueError(
+            f"train.select must be one of {', '.join(SELECT_MODES)}, got {c['select']!r}"
+        )
+    conditions = c["select_conditions"]
+    if not isinstance(conditions, list | tuple) or not all(
+        isinstance(x, str) and x for x in conditions
+    ):
+        raise ValueError(
+            f"train.select_conditions must be a list of held-out condition names, got "
+            f"{conditions!r}"
+        )
+    c["select_conditions"] = list(conditions)
     return c
 
 

@@ -112,10 +112,12 @@ def plot_curves(
     title: str = "",
     places: list[dict] | None = None,
     place_layer: str | None = None,
+    selected: int | None = None,
 ) -> None:
     """``curves.png``: loss and top-1 against iterations, train and val (matplotlib, Agg); with
     ``places`` (``places.csv`` rows), R@1 and AUC of the held-out places per condition at
-    ``place_layer`` too, from iteration 0 (the initial weights: the random-init control)."""
+    ``place_layer`` too, from iteration 0 (the initial weights: the random-init control).
+    ``selected``: the iteration whose weights model.pt keeps (``train.select``), a dashed line."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -147,6 +149,10 @@ def plot_curves(
             ax.set_ylim(-0.02, 1.02)
             ax.grid(alpha=0.3)
             ax.legend(fontsize=8)
+    if selected is not None:
+        for ax in axes:
+            ax.axvline(selected, color="0.4", linestyle="--", linewidth=1)
+        axes[0].set_title(f"model.pt: iteration {selected}", fontsize=9, loc="left")
     if title:
         fig.suptitle(title)
     with atomic_path(path) as tmp:
