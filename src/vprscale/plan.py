@@ -303,6 +303,8 @@ class Plan:
         out = [f"results/figures/{d}/{ref}/{q}/pr.png" for d, ref, q in self.pairs]
         if self.encoders:
             out += [f"results/figures/{d}/encoders.png" for d in self.datasets]
+        if self.model_rows:
+            out += [f"results/figures/{d}/layers.png" for d in self.datasets]
         return out
 
     def scaling_targets(self) -> list[str]:
@@ -545,6 +547,11 @@ class Plan:
 
     def pr_figure(self) -> dict:
         return {}
+
+    def layer_figure(self, dataset: str) -> dict:
+        conf = (self.config.get("figures") or {}).get("layers") or {}
+        encoder = conf.get("encoder") or ("multiscale" if "multiscale" in self.encoders else "none")
+        return {"dataset": dataset, "encoder": encoder, "metric": conf.get("metric", "auc")}
 
 
 def _record_method(record: str) -> str:

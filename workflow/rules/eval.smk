@@ -182,3 +182,23 @@ rule pr_figure:
         conf=stage_conf("pr_figure"),
     script:
         "../scripts/pr_figure.py"
+
+
+rule layer_figure:
+    input:
+        table="results/tables/{dataset}.csv",
+    output:
+        png=report(
+            "results/figures/{dataset}/layers.png",
+            caption="../report/layers.rst",
+            category="Per-layer AUC",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "PNG"},
+        ),
+        svg="results/figures/{dataset}/layers.svg",
+    log:
+        "results/logs/layer_figure/{dataset}.log",
+    params:
+        conf=stage_conf("layer_figure"),
+    script:
+        "../scripts/layer_figure.py"

@@ -239,6 +239,30 @@ properties:
         exclusiveMinimum: 0
         exclusiveMaximum: 1
         default: 0.95
+  figures:
+    description: Settings of the figures (vprscale.eval.layers and the other figure modules).
+    type: object
+    additionalProperties: false
+    default: {}
+    properties:
+      layers:
+        description: >
+          The per-layer figure of each dataset (the paper's Figures 7-10,
+          results/figures/<dataset>/layers.png and .svg).
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          encoder:
+            description: >
+              The encoder of the conv layers' bars (fc layers are always flat, encoder none);
+              null = multiscale when it is configured, else none.
+            type: [string, "null"]
+            default: null
+          metric:
+            description: The value the bars show.
+            enum: [auc, auc_vprbench, recall_at_1]
+            default: auc
 definitions:
   dataset:
     type: object

@@ -1,0 +1,48 @@
+"""Shared figure styling: one colour per network, one line style per baseline, and the labels that
+tell rows apart (which weights a bar or curve shows), so every figure reads the same way."""
+
+from __future__ import annotations
+
+# one colour per network, the same in every figure (matplotlib's tab10 order)
+NETWORK_COLOURS = {
+    "amosnet": "#1f77b4",
+    "hybridnet": "#ff7f0e",
+    "caffenet": "#2ca02c",
+    "placenet": "#d62728",
+}
+_SPARE = ("#9467bd", "#8c564b", "#e377c2", "#7f7f7f", "#bcbd22", "#17becf")
+
+# baselines drawn as reference lines: (colour, line style)
+BASELINE_STYLES = {
+    "seqslam": ("#333333", "--"),
+    "seqslam_improved": ("#333333", "-"),
+    "sad": ("#8c564b", ":"),
+    "bow": ("#9467bd", "-."),
+    "bow_verified": ("#9467bd", "--"),
+}
+
+# the weights of a control: drawn faint beside its trained model
+CONTROL_WEIGHTS = "random-init"
+CONTROL_ALPHA = 0.35
+
+
+def network_colour(network: str) -> str:
+    """The network's colour; networks without one get a spare colour, fixed by their name."""
+    if network in NETWORK_COLOURS:
+        return NETWORK_COLOURS[network]
+    return _SPARE[sum(network.encode()) % len(_SPARE)]
+
+
+def baseline_style(method: str) -> tuple[str, str]:
+    return BASELINE_STYLES.get(method, ("#555555", (0, (1, 2))))
+
+
+def short_weights(label: str) -> str:
+    """A weights label short enough for a legend: fractal-pretrain+trained:x -> fractal+tr:x."""
+    for long, short in (("fractal-pretrain", "fractal"), ("trained:", "tr:"), ("-init", "")):
+        label = label.replace(long, short)
+    return label
+
+
+def is_control(weights: str) -> bool:
+    return weights == CONTROL_WEIGHTS

@@ -1,0 +1,98 @@
+"""Figures drawn from tiny hand-made tables: what each one draws, and that it draws it."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from vprscale.eval.layers import LAYER_COLUMNS, draw_layer_figure, layer_figure, layer_rows
+from vprscale.eval.style import NETWORK_COLOURS, network_colour, short_weights
+
+COLUMNS = ["dataset", "reference", "query", "method", "network", "layer", "encoder", "weights"]
+
+
+def _row(query, method, network="", layer="", encoder="", weights="", auc=0.5, ci=True):
+    r = dict(
+        zip(COLUMNS, ["d", "day", query, method, network, layer, encoder, weights], strict=True)
+    )
+    r.update(auc=f"{auc:.4f}", auc_vprbench="0.9", recall_at_1="0.4")
+    r.update(
+        auc_ci_low=f"{auc - 0.05:.4f}" if ci else "", auc_ci_high=f"{auc + 0.05:.4f}" if ci else ""
+    )
+    return r
+
+
+def _table():
+    rows = [_row("night", "sad", auc=0.35), _row("night", "seqslam_improved", auc=0.87)]
+    for layer, auc in (("conv3", 0.10), ("conv5", 0.30), ("conv6", 0.20), ("fc7", 0.05)):
+        rows.append(
+            _row(
+                "night",
+                "cnn",
+                "amosnet",
+                layer,
+                "none" if layer == "fc7" else "multiscale",
+                "trained:amos",
+                auc,
+            )
+        )
+        rows.append(
+            _row(
+                "night",
+                "cnn",
+                "amosnet",
+                layer,
+                "none" if layer == "fc7" else "multiscale",
+                "random-init",
+                auc / 2,
+            )
+        )
+    rows.append(_row("night", "cnn", "amosnet", "conv5", "holistic", "trained:amos", 0.99))
+    rows.append(_row("night", "cnn", "amosnet", "conv5", "none", "trained:amos", 0.98))
+    rows.append(_row("night", "cnn", "caffenet", "fc6", "none", "fractal-pretrain", 0.15))
+    rows.append(_row("night", "cnn+seq", "amosnet", "conv5", "multiscale", "trained:amos", 0.77))
+    rows.append(_row("dusk", "sad", auc=0.95))
+    return rows
+
+
+def test_layer_rows_pair_each_network_with_its_control_in_the_papers_columns():
+    data = layer_rows(_table(), "multiscale", "auc")
+    assert set(data) == {("day", "night"), ("day", "dusk")}
+    night = data[("day", "night")]
+    assert night["lines"] == {"sad": 0.35, "seqslam_improved": 0.87}  # cnn+seq is no line
+    amos = night["bars"][("amosnet", "trained:amos")]
+    assert amos["conv5"] == pytest.approx((0.30, 0.25, 0.35))  # multiscale, not holistic/none
+    assert amos["fc7"][0] == pytest.approx(0.05)  # fc layers are flat (encoder none)
+    assert night["bars"][("amosnet", "random-init")]["conv5"][0] == pytest.approx(0.15)
+    assert set(night["bars"][("caffenet", "fractal-pretrain")]) == {"conv6"}  # fc6 -> "Conv6"
+    assert data[("day", "dusk")]["bars"] == {}
+    holistic = layer_rows(_table(), "holistic", "auc")[("day", "night")]["bars"]
+    assert holistic[("amosnet", "trained:amos")]["conv5"][0] == pytest.approx(0.99)
+    assert LAYER_COLUMNS == ("conv3", "conv4", "conv5", "conv6", "fc7", "fc8")
+
+
+def test_layer_figure_rule_writes_png_and_svg(tmp_path):
+    table = tmp_path / "d.csv"
+    rows = _table() + [_row("fog", "cnn", "placenet", "conv3", "multiscale", "x", 0.2, ci=False)]
+    with open(table, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out = {"png": tmp_path / "f" / "layers.png", "svg": tmp_path / "f" / "layers.svg"}
+    conf = {"dataset": "d", "encoder": "multiscale", "metric": "auc"}
+    data = layer_figure(conf, {"table": str(table)}, out)
+    assert out["png"].read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    svg = out["svg"].read_text()
+    assert svg.lstrip().startswith("<?xml") and "<svg" in svg
+    assert "random-init" in svg and "seqslam_improved" in svg  # the legend names weights
+    assert ("placenet", "x") in data[("day", "fog")]["bars"]  # no interval: bars without errors
+    with pytest.raises(ValueError, match="metric must be one of"):
+        draw_layer_figure("d", rows, tmp_path / "x.png", metric="precision")
+
+
+def test_one_colour_per_network_everywhere_and_short_weight_labels():
+    assert network_colour("amosnet") == NETWORK_COLOURS["amosnet"]
+    assert network_colour("mynet") == network_colour("mynet")
+    assert len(set(NETWORK_COLOURS.values())) == len(NETWORK_COLOURS)
+    assert short_weights("fractal-pretrain+trained:synthetic_amos") == "fractal+tr:synthetic_amos"
