@@ -96,3 +96,35 @@ def test_one_colour_per_network_everywhere_and_short_weight_labels():
     assert network_colour("mynet") == network_colour("mynet")
     assert len(set(NETWORK_COLOURS.values())) == len(NETWORK_COLOURS)
     assert short_weights("fractal-pretrain+trained:synthetic_amos") == "fractal+tr:synthetic_amos"
+
+
+def test_pr_labels_tell_a_trained_network_from_its_control(tmp_path):
+    import json
+
+    from vprscale.eval.figures import pr_figure, pr_label
+
+    base = {"dataset": "d", "reference": "day", "query": "night", "auc": 0.25}
+    base["curve"] = {"recall": [0.0, 0.5], "precision": [1.0, 0.5]}
+    recs = [
+        {
+            **base,
+            "method": "cnn",
+            "network": "amosnet",
+            "layer": "conv5",
+            "encoder": "none",
+            "weights": w,
+        }
+        for w in ("trained:synthetic_amos", "random-init")
+    ] + [{**base, "method": "sad"}]
+    labels = [pr_label(r) for r in recs]
+    assert labels == [
+        "cnn amosnet conv5/none [tr:synthetic_amos] (AUC 0.250)",
+        "cnn amosnet conv5/none [random] (AUC 0.250)",
+        "sad (AUC 0.250)",
+    ]
+    paths = []
+    for i, r in enumerate(recs):
+        paths.append(tmp_path / f"{i}.json")
+        paths[-1].write_text(json.dumps(r))
+    pr_figure({}, {"records": [str(p) for p in paths]}, str(tmp_path / "pr.png"))
+    assert (tmp_path / "pr.png").read_bytes()[:4] == b"\x89PNG"

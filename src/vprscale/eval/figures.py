@@ -5,12 +5,27 @@ from __future__ import annotations
 
 import json
 
+from vprscale.eval.style import baseline_style, is_control, network_colour, short_weights
 from vprscale.io import atomic_path
+
+
+def pr_label(rec: dict) -> str:
+    """A curve's label that tells rows apart: method, network, layer, encoder and the weights
+    (``cnn amosnet conv5/none [random]``), with its auc."""
+    parts = [rec["method"]]
+    if rec.get("network"):
+        parts.append(rec["network"])
+        parts.append("/".join(x for x in (rec.get("layer"), rec.get("encoder")) if x))
+        if rec.get("weights"):
+            parts.append(f"[{short_weights(rec['weights'])}]")
+    return " ".join(p for p in parts if p) + f" (AUC {rec['auc']:.3f})"
 
 
 def pr_figure(conf: dict, inputs: dict, output: str) -> None:
     """Rule ``pr_figure``: the PR curves (recall over queries with a true match) of several
-    methods on one pair, with their ``auc`` in the legend.
+    methods on one pair, with their ``auc`` and weights in the legend (outside the axes, so it
+    covers no curve). Networks have their colour (:mod:`vprscale.eval.style`), a random-init
+    control its network's colour dashed and faint; baselines their reference-line styles.
 
     Args:
         conf: none (``{}``).
@@ -22,37 +37,31 @@ def pr_figure(conf: dict, inputs: dict, output: str) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(5, 4), dpi=120)
+    fig, ax = plt.subplots(figsize=(8.2, 4.2), dpi=120)
     title = ""
     for path in inputs["records"]:
         with open(path) as fh:
             rec = json.load(fh)
-        label = "/".join(
-            x
-            for x in (rec["method"], rec.get("network"), rec.get("layer"), rec.get("encoder"))
-            if x
-        )
-        ax.plot(
-            rec["curve"]["recall"],
-            rec["curve"]["precision"],
-            label=f"{label} (AUC {rec['auc']:.3f})",
-        )
+        if rec.get("network"):
+            control = is_control(rec.get("weights", ""))
+            style = {
+                "color": network_colour(rec["network"]),
+                "linestyle": "--" if control else "-",
+                "alpha": 0.55 if control else 1.0,
+            }
+        else:
+            colour, dash = baseline_style(rec["method"])
+            style = {"color": colour, "linestyle": dash}
+        ax.plot(rec["curve"]["recall"], rec["curve"]["precision"], label=pr_label(rec), **style)
         title = f"{rec['dataset']}: {rec['reference']} (ref) vs {rec['query']} (query)"
     ax.set(xlabel="recall", ylabel="precision", xlim=(0, 1), ylim=(0, 1.02), title=title)
     ax.title.set_fontsize(9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8, loc="lower left")
+    ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
     with atomic_path(output) as tmp:
         fig.savefig(tmp, format="png")
     plt.close(fig)
-
-
-def _short_weights(label: str) -> str:
-    """A weights label short enough for a tick: fractal-pretrain+trained:x -> fractal+tr:x."""
-    for long, short in (("fractal-pretrain", "fractal"), ("trained:", "tr:"), ("-init", "")):
-        label = label.replace(long, short)
-    return label
 
 
 def encoder_figure(dataset: str, encoders: list[str], rows: list[dict], output) -> None:
@@ -92,7 +101,7 @@ def encoder_figure(dataset: str, encoders: list[str], rows: list[dict], output) 
             )
         ax.set_xticks(x)
         ax.set_xticklabels(
-            [f"{r['network']} {r['layer']}\n{_short_weights(r['weights'])}" for r in sub],
+            [f"{r['network']} {r['layer']}\n{short_weights(r['weights'])}" for r in sub],
             fontsize=6,
             rotation=30,
             ha="right",
