@@ -128,3 +128,45 @@ def test_pr_labels_tell_a_trained_network_from_its_control(tmp_path):
         paths[-1].write_text(json.dumps(r))
     pr_figure({}, {"records": [str(p) for p in paths]}, str(tmp_path / "pr.png"))
     assert (tmp_path / "pr.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_pivot_puts_layers_against_networks_and_marks_what_training_buys(tmp_path):
+    from vprscale.eval.pivot import DOWN, UP, pivot, pivot_table
+
+    rows = _table()
+    # conv3: trained 0.10 [0.05, 0.15] vs control 0.05: low end 0.05 is not above 0.05: no mark
+    # conv5: trained 0.30 [0.25, 0.35] vs control 0.15: above; fc7 0.05 [0.00, 0.10] vs 0.025
+    rows.append(_row("night", "cnn", "hybridnet", "conv5", "multiscale", "tr:x", 0.10))
+    rows.append(_row("night", "cnn", "hybridnet", "conv5", "multiscale", "random-init", 0.40))
+    data = pivot(rows)
+    night = data[("day", "night")]
+    assert list(night["encoders"]) == ["none", "multiscale", "holistic"]
+    ms = night["encoders"]["multiscale"]
+    assert ms["columns"] == [
+        ("amosnet", "trained:amos"),
+        ("amosnet", "random-init"),
+        ("hybridnet", "tr:x"),
+        ("hybridnet", "random-init"),
+    ]
+    assert ms["layers"] == ["conv3", "conv5", "conv6"]
+    assert ms["cells"][("conv3", ("amosnet", "trained:amos"))][3] == ""
+    assert ms["cells"][("conv5", ("amosnet", "trained:amos"))][3] == UP
+    assert ms["cells"][("conv5", ("hybridnet", "tr:x"))][3] == DOWN  # 0.15 high < 0.40
+    assert ms["cells"][("conv5", ("amosnet", "random-init"))][3] == ""  # controls unmarked
+    assert [b[0] for b in night["baselines"]] == ["seqslam_improved", "sad"]
+    none = night["encoders"]["none"]
+    assert none["layers"] == ["conv5", "fc6", "fc7"]
+    table = tmp_path / "d.csv"
+    with open(table, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out = {"markdown": tmp_path / "d.md", "html": tmp_path / "d.html"}
+    pivot_table({"dataset": "d"}, {"table": str(table)}, out)
+    md = out["markdown"].read_text()
+    assert (
+        "| conv5 | 0.300 [0.250, 0.350] ▲ | 0.150 [0.100, 0.200] | 0.100 [0.050, 0.150] ▼ |" in md
+    )
+    assert "| *baselines* | seqslam_improved 0.870 [0.820, 0.920] · sad 0.350" in md
+    page = out["html"].read_text()
+    assert page.startswith("<!DOCTYPE html>") and "<td colspan='4'>seqslam_improved" in page

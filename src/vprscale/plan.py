@@ -297,6 +297,10 @@ class Plan:
             out += [
                 f"results/tables/encoders/{d}.{ext}" for d in self.datasets for ext in ("csv", "md")
             ]
+        if self.model_rows:
+            out += [
+                f"results/tables/layers/{d}.{ext}" for d in self.datasets for ext in ("md", "html")
+            ]
         return out
 
     def figure_targets(self) -> list[str]:
@@ -547,6 +551,10 @@ class Plan:
 
     def pr_figure(self) -> dict:
         return {}
+
+    def pivot_table(self, dataset: str) -> dict:
+        conf = (self.config.get("figures") or {}).get("layers") or {}
+        return {"dataset": dataset, "metric": conf.get("metric", "auc")}
 
     def layer_figure(self, dataset: str) -> dict:
         conf = (self.config.get("figures") or {}).get("layers") or {}

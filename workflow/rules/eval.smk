@@ -202,3 +202,29 @@ rule layer_figure:
         conf=stage_conf("layer_figure"),
     script:
         "../scripts/layer_figure.py"
+
+
+rule pivot_table:
+    input:
+        table="results/tables/{dataset}.csv",
+    output:
+        markdown=report(
+            "results/tables/layers/{dataset}.md",
+            caption="../report/pivot.rst",
+            category="Per-layer AUC",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "Markdown"},
+        ),
+        html=report(
+            "results/tables/layers/{dataset}.html",
+            caption="../report/pivot.rst",
+            category="Per-layer AUC",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "HTML"},
+        ),
+    log:
+        "results/logs/pivot_table/{dataset}.log",
+    params:
+        conf=stage_conf("pivot_table"),
+    script:
+        "../scripts/pivot_table.py"
