@@ -170,3 +170,81 @@ def test_pivot_puts_layers_against_networks_and_marks_what_training_buys(tmp_pat
     assert "| *baselines* | seqslam_improved 0.870 [0.820, 0.920] · sad 0.350" in md
     page = out["html"].read_text()
     assert page.startswith("<!DOCTYPE html>") and "<td colspan='4'>seqslam_improved" in page
+
+
+def test_summary_takes_each_familys_best_row_and_keeps_controls_apart(tmp_path):
+    from vprscale.eval.summary import best_rows, summary, terminal_summary
+
+    rows = _table()
+    best = best_rows(rows)
+    night = best[("day", "night")]
+    assert set(night) == {"pixel", "SeqSLAM", "CNN trained", "CNN control", "CNN + sequence"}
+    assert float(night["CNN trained"]["auc"]) == pytest.approx(0.99)  # holistic conv5
+    assert float(night["CNN control"]["auc"]) == pytest.approx(0.15)
+    assert night["SeqSLAM"]["method"] == "seqslam_improved"
+    table = tmp_path / "d.csv"
+    with open(table, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    out = {"figure": tmp_path / "s.png", "markdown": tmp_path / "s.md"}
+    summary({"dataset": "d"}, {"table": str(table)}, out)
+    assert out["figure"].read_bytes()[:4] == b"\x89PNG"
+    md = out["markdown"].read_text()
+    assert "| day → night | 0.350 [0.300, 0.400] | 0.870 [0.820, 0.920] |" in md
+    assert "CNN trained: cnn amosnet conv5/holistic [tr:amos]" in md
+    text = terminal_summary([table, tmp_path / "missing.csv"])
+    assert text.splitlines()[0] == "d:"
+    assert "day -> night: best cnn amosnet conv5/holistic [tr:amos] 0.990 [0.940, 1.040]" in text
+    assert "CNN trained 0.990 vs control 0.150" in text
+
+
+def test_similarity_figure_scores_each_panel_against_the_ground_truth(tmp_path):
+    import numpy as np
+
+    from vprscale.datasets.groundtruth import GroundTruth, save_ground_truth
+    from vprscale.eval.similarity import _reduce, panel_label, similarity_figure
+    from vprscale.match.matchfile import Matches, save_matches
+    from vprscale.match.similarity import topk_from_similarity
+
+    n = 8
+    hard = sp_identity(n)
+    gt = tmp_path / "gt.npz"
+    save_ground_truth(gt, GroundTruth(hard=hard), {"dataset": "d", "reference": "a", "query": "b"})
+    good = np.eye(n, dtype=np.float32)  # every best match true
+    bad = np.roll(np.eye(n, dtype=np.float32), 1, axis=1)  # every best match one frame off
+    paths = {
+        "sad": tmp_path / "m" / "sad.npz",
+        "cnn": tmp_path / "m" / "cnn" / "amosnet_random" / "conv5" / "none.npz",
+        "topk": tmp_path / "m" / "cnn" / "amosnet" / "conv5" / "none.npz",
+    }
+    for p in paths.values():
+        p.parent.mkdir(parents=True, exist_ok=True)
+    save_matches(paths["sad"], Matches(similarity=good))
+    save_matches(paths["cnn"], Matches(similarity=bad))
+    save_matches(paths["topk"], Matches(topk=topk_from_similarity(good, 2)))
+    scores = similarity_figure(
+        {"max_side": 600},
+        {"matches": [str(p) for p in paths.values()], "ground_truth": str(gt)},
+        str(tmp_path / "sim.png"),
+    )
+    assert scores == {
+        "sad": 1.0,
+        "cnn amosnet_random conv5/none": 0.0,
+        "cnn amosnet conv5/none": 1.0,
+    }
+    assert (tmp_path / "sim.png").read_bytes()[:4] == b"\x89PNG"
+    assert panel_label("results/matches/d/a/b/cnn+seq/m/conv5/multiscale.npz") == (
+        "cnn+seq m conv5/multiscale"
+    )
+    small, k = _reduce(np.arange(25, dtype=np.float32).reshape(5, 5), 2)
+    assert k == 3 and small.tolist() == [[12.0, 14.0], [22.0, 24.0]]  # block max, padded
+    save_matches(paths["sad"], Matches(similarity=np.zeros((n, n + 1), np.float32)))
+    with pytest.raises(ValueError, match=r"sad.npz: similarity of shape \(8, 9\)"):
+        similarity_figure({}, {"matches": [str(paths["sad"])], "ground_truth": str(gt)}, "x.png")
+
+
+def sp_identity(n):
+    import scipy.sparse as sp
+
+    return sp.csr_array(sp.identity(n, dtype=bool, format="csr"))

@@ -202,6 +202,19 @@ class Plan:
         ]
         return out
 
+    def similarity_inputs(self, dataset: str, reference: str, query: str) -> dict:
+        """A pair's similarity figure: the match files of the pixel methods and of every model
+        at FIGURE_ROWS (not the sequence-matched rows), and the pair's ground truth."""
+        matches = [
+            f
+            for f in self.pair_outputs("matches", "npz", dataset, reference, query, FIGURE_ROWS)
+            if "/cnn+seq/" not in f
+        ]
+        return {
+            "matches": matches,
+            "ground_truth": f"results/groundtruth/{dataset}/{reference}/{query}.npz",
+        }
+
     def figure_records(self, dataset: str, reference: str, query: str) -> list[str]:
         """The records a pair's PR figure shows: pixel methods, every model at FIGURE_ROWS."""
         return self.pair_outputs("evaluation", "json", dataset, reference, query, FIGURE_ROWS)
@@ -301,6 +314,7 @@ class Plan:
             out += [
                 f"results/tables/layers/{d}.{ext}" for d in self.datasets for ext in ("md", "html")
             ]
+        out += [f"results/tables/summary/{d}.md" for d in self.datasets]
         return out
 
     def figure_targets(self) -> list[str]:
@@ -309,6 +323,8 @@ class Plan:
             out += [f"results/figures/{d}/encoders.png" for d in self.datasets]
         if self.model_rows:
             out += [f"results/figures/{d}/layers.png" for d in self.datasets]
+        out += [f"results/figures/{d}/summary.png" for d in self.datasets]
+        out += [f"results/figures/{d}/{ref}/{q}/similarity.png" for d, ref, q in self.pairs]
         return out
 
     def scaling_targets(self) -> list[str]:
@@ -551,6 +567,14 @@ class Plan:
 
     def pr_figure(self) -> dict:
         return {}
+
+    def similarity_figure(self) -> dict:
+        conf = (self.config.get("figures") or {}).get("similarity") or {}
+        return {"max_side": conf.get("max_side", 600)}
+
+    def summary(self, dataset: str) -> dict:
+        conf = (self.config.get("figures") or {}).get("layers") or {}
+        return {"dataset": dataset, "metric": conf.get("metric", "auc")}
 
     def pivot_table(self, dataset: str) -> dict:
         conf = (self.config.get("figures") or {}).get("layers") or {}

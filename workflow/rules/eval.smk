@@ -228,3 +228,52 @@ rule pivot_table:
         conf=stage_conf("pivot_table"),
     script:
         "../scripts/pivot_table.py"
+
+
+rule summary:
+    input:
+        table="results/tables/{dataset}.csv",
+    output:
+        figure=report(
+            "results/figures/{dataset}/summary.png",
+            caption="../report/summary.rst",
+            category="Summary",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "figure"},
+        ),
+        markdown=report(
+            "results/tables/summary/{dataset}.md",
+            caption="../report/summary.rst",
+            category="Summary",
+            subcategory="{dataset}",
+            labels={"dataset": "{dataset}", "format": "Markdown"},
+        ),
+    log:
+        "results/logs/summary/{dataset}.log",
+    params:
+        conf=stage_conf("summary"),
+    script:
+        "../scripts/summary.py"
+
+
+rule similarity_figure:
+    input:
+        unpack(lambda w: PLAN.similarity_inputs(w.dataset, w.reference, w.query)),
+    output:
+        report(
+            "results/figures/{dataset}/{reference}/{query}/similarity.png",
+            caption="../report/similarity.rst",
+            category="Similarity matrices",
+            subcategory="{dataset}",
+            labels={
+                "dataset": "{dataset}",
+                "reference": "{reference}",
+                "query": "{query}",
+            },
+        ),
+    log:
+        "results/logs/similarity_figure/{dataset}/{reference}/{query}.log",
+    params:
+        conf=stage_conf("similarity_figure"),
+    script:
+        "../scripts/similarity_figure.py"

@@ -1,6 +1,7 @@
 # `snakemake --report`: its guard, and the record of the last successful run that the guard's
 # message names. The tables and figures it shows are declared report() outputs in eval.smk.
 import shlex
+import time
 
 import yaml
 
@@ -105,6 +106,30 @@ def check_report_inputs():
 
 check_report_inputs()
 
+RUN_STARTED = time.time()
+
+
+def print_run_summary():
+    """The end of a run on the terminal: each pair's best row of the dataset tables this run
+    wrote (none when it wrote none), and where the tables, figures and report are."""
+    from vprscale.eval.summary import terminal_summary
+
+    tables = [
+        p
+        for p in (Path(f"results/tables/{d}.csv") for d in PLAN.datasets)
+        if p.is_file() and p.stat().st_mtime >= RUN_STARTED
+    ]
+    if not tables:
+        return
+    print(
+        "\nSummary (auc [95% interval]; results/tables/summary/ has every family's best row):\n"
+        + terminal_summary(tables)
+        + "\nTables: results/tables/ (auc.csv, <dataset>.md, layers/, summary/); figures: "
+        "results/figures/; report: snakemake --report report.html",
+        file=sys.stderr,
+    )
+
 
 onsuccess:
     record_last_run()
+    print_run_summary()

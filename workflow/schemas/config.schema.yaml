@@ -263,6 +263,19 @@ properties:
             description: The value the bars show.
             enum: [auc, auc_vprbench, recall_at_1]
             default: auc
+      similarity:
+        description: >
+          Each pair's similarity matrices with the ground truth
+          (results/figures/<dataset>/<reference>/<query>/similarity.png).
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          max_side:
+            description: Matrices larger than this are shown block-max reduced to it (pixels).
+            type: integer
+            minimum: 16
+            default: 600
 definitions:
   dataset:
     type: object
