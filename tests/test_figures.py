@@ -248,3 +248,23 @@ def sp_identity(n):
     import scipy.sparse as sp
 
     return sp.csr_array(sp.identity(n, dtype=bool, format="csr"))
+
+
+def test_receptive_fields_match_alexnets_and_patches_are_the_strongest_units():
+    import numpy as np
+
+    from vprscale.deep.nets import build_network
+    from vprscale.eval.internals import filter_mosaic, receptive_fields, top_patches
+
+    rf = receptive_fields(build_network("amosnet", num_classes=2, input_size=227))
+    assert rf["conv1"] == (11, 4, 5.0) and rf["pool1"] == (19, 8, 9.0)
+    assert rf["conv5"][0] == 163 and rf["conv6"][0] == 195 and rf["pool6"][:2] == (227, 32)
+    acts = np.zeros((3, 2, 4, 4), np.float32)
+    acts[0, 1, 2, 3], acts[1, 1, 0, 0], acts[2, 1, 1, 1] = 5.0, 9.0, 1.0
+    views = [np.full((16, 16, 3), i, np.uint8) for i in range(3)]
+    got = top_patches(acts, views, (5, 4, 2.0), [1], k=2)[1]
+    assert [v for v, _ in got] == [9.0, 5.0]  # image 1 first, then image 0
+    assert got[0][1].shape == (5, 5, 3) and got[0][1][0, 0, 0] == 1  # centre (2, 2): rows 0-4
+    assert got[1][1].shape == (5, 4, 3)  # centre (10, 14): columns 12-16, clipped at 16
+    mosaic = filter_mosaic(np.random.default_rng(0).normal(size=(5, 3, 3, 3)))
+    assert mosaic.shape == (2 * 4 + 1, 3 * 4 + 1, 3) and 0 <= mosaic.min() <= mosaic.max() <= 1

@@ -325,6 +325,11 @@ class Plan:
             out += [f"results/figures/{d}/layers.png" for d in self.datasets]
         out += [f"results/figures/{d}/summary.png" for d in self.datasets]
         out += [f"results/figures/{d}/{ref}/{q}/similarity.png" for d, ref, q in self.pairs]
+        out += [
+            f"results/figures/models/{m}/{kind}.png"
+            for m in self.cnn_models
+            for kind in ("filters", "patches")
+        ]
         return out
 
     def scaling_targets(self) -> list[str]:
@@ -567,6 +572,29 @@ class Plan:
 
     def pr_figure(self) -> dict:
         return {}
+
+    def internals_pool(self) -> tuple[str, str]:
+        """The (dataset, traverse) whose frames the network figures search for patches:
+        ``figures.internals.images``, else the first pair's reference."""
+        conf = ((self.config.get("figures") or {}).get("internals") or {}).get("images")
+        if conf:
+            return conf["dataset"], conf["traverse"]
+        d, ref, _ = self.pairs[0]
+        return d, ref
+
+    def network_figure_inputs(self, model: str) -> dict:
+        d, t = self.internals_pool()
+        return {"model": f"results/models/{model}/model.pt", "index": f"results/index/{d}/{t}.json"}
+
+    def network_figure(self, model: str) -> dict:
+        conf = (self.config.get("figures") or {}).get("internals") or {}
+        return {
+            "model": model,
+            "layers": list(conf.get("layers", ["conv2", "conv4", "conv5"])),
+            "filters_per_layer": conf.get("filters_per_layer", 4),
+            "k": conf.get("k", 9),
+            "max_images": conf.get("max_images", 200),
+        }
 
     def similarity_figure(self) -> dict:
         conf = (self.config.get("figures") or {}).get("similarity") or {}

@@ -277,3 +277,30 @@ rule similarity_figure:
         conf=stage_conf("similarity_figure"),
     script:
         "../scripts/similarity_figure.py"
+
+
+rule network_figure:
+    input:
+        unpack(lambda w: PLAN.network_figure_inputs(w.model)),
+    output:
+        filters=report(
+            "results/figures/models/{model}/filters.png",
+            caption="../report/internals.rst",
+            category="Network internals",
+            subcategory="{model}",
+            labels={"model": "{model}", "figure": "conv1 filters"},
+        ),
+        patches=report(
+            "results/figures/models/{model}/patches.png",
+            caption="../report/internals.rst",
+            category="Network internals",
+            subcategory="{model}",
+            labels={"model": "{model}", "figure": "top patches"},
+        ),
+    log:
+        "results/logs/network_figure/{model}.log",
+    threads: 2
+    params:
+        conf=stage_conf("network_figure"),
+    script:
+        "../scripts/network_figure.py"

@@ -276,6 +276,31 @@ properties:
             type: integer
             minimum: 16
             default: 600
+      internals:
+        description: >
+          Each network's conv1 filters and top-activating patches
+          (results/figures/models/<model>/filters.png and patches.png).
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          images:
+            description: The traverse whose frames are searched; null = the first pair's reference.
+            type: [object, "null"]
+            default: null
+            additionalProperties: false
+            required: [dataset, traverse]
+            properties:
+              dataset: {type: string}
+              traverse: {type: string}
+          layers:
+            description: Conv layers whose filters get patches (layers a network lacks are skipped).
+            type: array
+            items: {type: string}
+            default: [conv2, conv4, conv5]
+          filters_per_layer: {description: Filters shown per layer (the strongest on the pool)., type: integer, minimum: 1, default: 4}
+          k: {description: Patches per filter., type: integer, minimum: 1, default: 9}
+          max_images: {description: Frames of the traverse searched at most., type: integer, minimum: 1, default: 200}
 definitions:
   dataset:
     type: object
