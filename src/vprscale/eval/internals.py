@@ -22,7 +22,6 @@ import numpy as np
 
 from vprscale.io import atomic_path
 
-
 GREY_FRONT_ENDS = ("lcn", "histeq")  # front ends whose output is one grey image in 3 channels
 
 
