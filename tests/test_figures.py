@@ -268,3 +268,21 @@ def test_receptive_fields_match_alexnets_and_patches_are_the_strongest_units():
     assert got[1][1].shape == (5, 4, 3)  # centre (10, 14): columns 12-16, clipped at 16
     mosaic = filter_mosaic(np.random.default_rng(0).normal(size=(5, 3, 3, 3)))
     assert mosaic.shape == (2 * 4 + 1, 3 * 4 + 1, 3) and 0 <= mosaic.min() <= mosaic.max() <= 1
+
+
+def test_heatmap_cases_are_the_first_true_match_and_the_first_failure():
+    import numpy as np
+
+    from vprscale.eval.heatmaps import choose_cases, energy_map
+
+    truth = np.eye(4, dtype=bool)
+    truth[3] = False  # query 3 has no true match: never a case
+    sim = np.array(
+        [[0, 1, 0, 0], [0, 1, 0, 0], [0, 0, 1, 0], [1, 0, 0, 0]], dtype=np.float32
+    )  # query 0 wrong (best 1), query 1 right, query 2 right
+    assert choose_cases(sim, truth) == [(1, "true match"), (0, "failure")]
+    assert choose_cases(np.eye(4, dtype=np.float32), np.eye(4, dtype=bool)) == [(0, "true match")]
+    feature = np.zeros((2, 2, 2), np.float32)
+    feature[:, 1, 1] = [3.0, 4.0]  # energy 25 at the bottom right, 0 elsewhere
+    e = energy_map(feature, 8)
+    assert e.shape == (8, 8) and e.max() == 1.0 and e[0, 0] == 0.0 and e[7, 7] == 1.0

@@ -330,6 +330,10 @@ class Plan:
             for m in self.cnn_models
             for kind in ("filters", "patches")
         ]
+        if self.cnn_models and any(
+            (layer, enc) in self.model_rows[self._deciding_model()] for layer, enc in FIGURE_ROWS
+        ):
+            out += [f"results/figures/{d}/{ref}/{q}/heatmaps.png" for d, ref, q in self.pairs]
         return out
 
     def scaling_targets(self) -> list[str]:
@@ -594,6 +598,35 @@ class Plan:
             "filters_per_layer": conf.get("filters_per_layer", 4),
             "k": conf.get("k", 9),
             "max_images": conf.get("max_images", 200),
+        }
+
+    def _deciding_model(self) -> str:
+        """The first trained (not random-init) cnn model, else the first cnn model."""
+        trained = [m for m in self.cnn_models if self.weights.get(m) != "random-init"]
+        return (trained or self.cnn_models)[0]
+
+    def heatmap_inputs(self, dataset: str, reference: str, query: str) -> dict:
+        layer, encoder = FIGURE_ROWS[0]
+        model = self._deciding_model()
+        base = f"results/matches/{dataset}/{reference}/{query}"
+        return {
+            "models": [f"results/models/{m}/model.pt" for m in self.cnn_models],
+            "reference": f"results/index/{dataset}/{reference}.json",
+            "query": f"results/index/{dataset}/{query}.json",
+            "matches": f"{base}/cnn/{model}/{layer}/{encoder}.npz",
+            "ground_truth": f"results/groundtruth/{dataset}/{reference}/{query}.npz",
+        }
+
+    def heatmap_figure(self, dataset: str, reference: str, query: str) -> dict:
+        conf = (self.config.get("figures") or {}).get("heatmaps") or {}
+        return {
+            "dataset": dataset,
+            "reference": reference,
+            "query": query,
+            "layer": conf.get("layer", "conv5"),
+            "queries": conf.get("queries"),
+            "models": list(self.cnn_models),
+            "decided_by": self._deciding_model(),
         }
 
     def similarity_figure(self) -> dict:

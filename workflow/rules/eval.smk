@@ -304,3 +304,27 @@ rule network_figure:
         conf=stage_conf("network_figure"),
     script:
         "../scripts/network_figure.py"
+
+
+rule heatmap_figure:
+    input:
+        unpack(lambda w: PLAN.heatmap_inputs(w.dataset, w.reference, w.query)),
+    output:
+        report(
+            "results/figures/{dataset}/{reference}/{query}/heatmaps.png",
+            caption="../report/heatmaps.rst",
+            category="Feature heat maps",
+            subcategory="{dataset}",
+            labels={
+                "dataset": "{dataset}",
+                "reference": "{reference}",
+                "query": "{query}",
+            },
+        ),
+    log:
+        "results/logs/heatmap_figure/{dataset}/{reference}/{query}.log",
+    threads: 2
+    params:
+        conf=stage_conf("heatmap_figure"),
+    script:
+        "../scripts/heatmap_figure.py"

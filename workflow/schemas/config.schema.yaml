@@ -301,6 +301,21 @@ properties:
           filters_per_layer: {description: Filters shown per layer (the strongest on the pool)., type: integer, minimum: 1, default: 4}
           k: {description: Patches per filter., type: integer, minimum: 1, default: 9}
           max_images: {description: Frames of the traverse searched at most., type: integer, minimum: 1, default: 200}
+      heatmaps:
+        description: >
+          Each pair's feature heat maps (results/figures/<dataset>/<reference>/<query>/heatmaps.png).
+        type: object
+        additionalProperties: false
+        default: {}
+        properties:
+          layer: {description: The conv layer whose activation energy is shown., type: string, default: conv5}
+          queries:
+            description: >
+              Query frame indices to show (each with its best-matched reference); null = the first
+              true match and the first failure of the first trained network at conv5.
+            type: [array, "null"]
+            items: {type: integer, minimum: 0}
+            default: null
 definitions:
   dataset:
     type: object
