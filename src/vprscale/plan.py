@@ -601,9 +601,11 @@ class Plan:
         }
 
     def _deciding_model(self) -> str:
-        """The first trained (not random-init) cnn model, else the first cnn model."""
-        trained = [m for m in self.cnn_models if self.weights.get(m) != "random-init"]
-        return (trained or self.cnn_models)[0]
+        """The first cnn model trained on places (weights ``...trained:<archive>``), else the
+        first not random-init (e.g. pre-trained), else the first."""
+        placed = [m for m in self.cnn_models if "trained:" in self.weights.get(m, "")]
+        other = [m for m in self.cnn_models if self.weights.get(m) != "random-init"]
+        return (placed or other or self.cnn_models)[0]
 
     def heatmap_inputs(self, dataset: str, reference: str, query: str) -> dict:
         layer, encoder = FIGURE_ROWS[0]
