@@ -333,6 +333,8 @@ def test_a_model_trained_on_an_archive_with_holdout_places_is_validated_on_them(
     assert plan.holdout_file("fractaldb") is None
     config = _config()
     config["webcams"]["synthetic_amos"]["generate"]["holdout_cameras"] = 0
+    for model in ("amosnet", "hybridnet"):  # they select on held-out places by default
+        config["models"][model]["train"] = {"select": "last"}
     assert resolve(config).holdout_file("synthetic_amos") is None
 
 

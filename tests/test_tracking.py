@@ -52,9 +52,11 @@ def downstream(dataset, *pairs):
     """The table and figure jobs that follow a change of ``pairs`` of ``dataset``."""
     return {
         ("dataset_table", (dataset,)),
+        ("summary", (dataset,)),
         ("auc_table", ()),
         ("all", ()),
         *(("pr_figure", (dataset, ref, query)) for ref, query in pairs),
+        *(("similarity_figure", (dataset, ref, query)) for ref, query in pairs),
     }
 
 
