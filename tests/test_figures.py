@@ -26,28 +26,9 @@ def _row(query, method, network="", layer="", encoder="", weights="", auc=0.5, c
 def _table():
     rows = [_row("night", "sad", auc=0.35), _row("night", "seqslam_improved", auc=0.87)]
     for layer, auc in (("conv3", 0.10), ("conv5", 0.30), ("conv6", 0.20), ("fc7", 0.05)):
-        rows.append(
-            _row(
-                "night",
-                "cnn",
-                "amosnet",
-                layer,
-                "none" if layer == "fc7" else "multiscale",
-                "trained:amos",
-                auc,
-            )
-        )
-        rows.append(
-            _row(
-                "night",
-                "cnn",
-                "amosnet",
-                layer,
-                "none" if layer == "fc7" else "multiscale",
-                "random-init",
-                auc / 2,
-            )
-        )
+        encoder = "none" if layer == "fc7" else "multiscale"
+        for weights, value in (("trained:amos", auc), ("random-init", auc / 2)):
+            rows.append(_row("night", "cnn", "amosnet", layer, encoder, weights, value))
     rows.append(_row("night", "cnn", "amosnet", "conv5", "holistic", "trained:amos", 0.99))
     rows.append(_row("night", "cnn", "amosnet", "conv5", "none", "trained:amos", 0.98))
     rows.append(_row("night", "cnn", "caffenet", "fc6", "none", "fractal-pretrain", 0.15))

@@ -20,7 +20,9 @@ from vprscale.eval.style import (
     CONTROL_ALPHA,
     baseline_style,
     is_control,
+    metric_cell,
     network_colour,
+    order_columns,
     short_weights,
 )
 from vprscale.io import atomic_path
@@ -30,13 +32,6 @@ PAPER_COLUMN = {"fc6": "conv6"}  # CaffeNet/PlaceNet's fc6 is the paper's "Conv6
 METRICS = ("auc", "auc_vprbench", "recall_at_1")
 
 
-def _float(value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def layer_rows(rows: list[dict], encoder: str, metric: str) -> dict:
     """``{(reference, query): {"bars": {(network, weights): {column: (value, low, high)}},
     "lines": {method: value}}}`` from a dataset table's rows: cnn rows of ``encoder`` at conv
@@ -44,9 +39,9 @@ def layer_rows(rows: list[dict], encoder: str, metric: str) -> dict:
     out: dict = {}
     for r in rows:
         pair = out.setdefault((r["reference"], r["query"]), {"bars": {}, "lines": {}})
-        value = _float(r.get(metric))
+        cell = metric_cell(r, metric)
         if not r.get("network"):
-            pair["lines"][r["method"]] = value
+            pair["lines"][r["method"]] = cell[0]
             continue
         if r["method"] != "cnn":
             continue
@@ -56,22 +51,8 @@ def layer_rows(rows: list[dict], encoder: str, metric: str) -> dict:
         if column not in LAYER_COLUMNS or r["encoder"] != wanted:
             continue
         bars = pair["bars"].setdefault((r["network"], r["weights"]), {})
-        bars[column] = (
-            value,
-            _float(r.get(f"{metric}_ci_low")),
-            _float(r.get(f"{metric}_ci_high")),
-        )
+        bars[column] = cell
     return out
-
-
-def _order(keys) -> list[tuple[str, str]]:
-    """Networks in first-seen order; within one, trained weights first, the control after."""
-    networks = list(dict.fromkeys(n for n, _ in keys))
-    return [
-        k
-        for n in networks
-        for k in sorted((k for k in keys if k[0] == n), key=lambda k: (is_control(k[1]), k[1]))
-    ]
 
 
 def draw_layer_figure(
@@ -99,7 +80,7 @@ def draw_layer_figure(
     legend: dict[str, object] = {}
     for ax, pair in zip(axes.flat, pairs, strict=False):
         d = data.get(pair, {"bars": {}, "lines": {}})
-        keys = _order(d["bars"])
+        keys = order_columns(d["bars"])
         width = 0.84 / max(len(keys), 1)
         for i, key in enumerate(keys):
             network, weights = key

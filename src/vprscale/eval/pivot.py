@@ -15,20 +15,20 @@ import csv
 import html
 import math
 
-from vprscale.eval.style import is_control, short_weights
+from vprscale.eval.style import (
+    CONTROL_WEIGHTS,
+    interval_text,
+    is_control,
+    metric_cell,
+    order_columns,
+    short_weights,
+)
 from vprscale.io import save_text
 
 LAYER_ORDER = ("conv3", "conv4", "conv5", "conv6", "fc6", "fc7", "fc8")
 BASELINE_ORDER = ("seqslam", "seqslam_improved", "sad", "bow", "bow_verified")
 ENCODER_ORDER = ("none", "multiscale", "holistic", "crosslayer")
 UP, DOWN = "▲", "▼"
-
-
-def _float(value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return math.nan
 
 
 def _layer_key(layer: str) -> tuple[int, str]:
@@ -43,11 +43,7 @@ def pivot(rows: list[dict], metric: str = "auc") -> dict:
     out: dict = {}
     for r in rows:
         pair = out.setdefault((r["reference"], r["query"]), {"encoders": {}, "baselines": []})
-        cell = (
-            _float(r.get(metric)),
-            _float(r.get(f"{metric}_ci_low")),
-            _float(r.get(f"{metric}_ci_high")),
-        )
+        cell = metric_cell(r, metric)
         if not r.get("network"):
             pair["baselines"].append((r["method"], *cell))
             continue
@@ -71,14 +67,7 @@ def pivot(rows: list[dict], metric: str = "auc") -> dict:
             key=lambda b: BASELINE_ORDER.index(b[0]) if b[0] in BASELINE_ORDER else 99
         )
         for enc in pair["encoders"].values():
-            networks = list(dict.fromkeys(n for n, _ in enc["columns"]))
-            enc["columns"] = [
-                c
-                for n in networks
-                for c in sorted(
-                    (c for c in enc["columns"] if c[0] == n), key=lambda c: (is_control(c[1]), c[1])
-                )
-            ]
+            enc["columns"] = order_columns(enc["columns"])
             enc["layers"].sort(key=_layer_key)
             _mark(enc)
     return out
@@ -91,7 +80,7 @@ def _mark(enc: dict) -> None:
             if is_control(weights):
                 continue
             cell = enc["cells"].get((layer, (network, weights)))
-            control = enc["cells"].get((layer, (network, "random-init")))
+            control = enc["cells"].get((layer, (network, CONTROL_WEIGHTS)))
             if cell is None or control is None or math.isnan(control[0]):
                 continue
             if cell[1] > control[0]:
@@ -101,12 +90,7 @@ def _mark(enc: dict) -> None:
 
 
 def _fmt(value: float, low: float, high: float, mark: str = "") -> str:
-    if math.isnan(value):
-        return ""
-    text = f"{value:.3f}"
-    if not (math.isnan(low) or math.isnan(high)):
-        text += f" [{low:.3f}, {high:.3f}]"
-    return f"{text} {mark}".rstrip()
+    return f"{interval_text(value, low, high)} {mark}".rstrip() if not math.isnan(value) else ""
 
 
 def _header(column: tuple[str, str]) -> str:

@@ -1,7 +1,10 @@
 """Shared figure styling: one colour per network, one line style per baseline, and the labels that
-tell rows apart (which weights a bar or curve shows), so every figure reads the same way."""
+tell rows apart (which weights a bar or curve shows), so every figure reads the same way; and the
+few helpers the figure and reader-table modules share for reading a dataset table's cells."""
 
 from __future__ import annotations
+
+import math
 
 # one colour per network, the same in every figure (matplotlib's tab10 order)
 NETWORK_COLOURS = {
@@ -46,3 +49,42 @@ def short_weights(label: str) -> str:
 
 def is_control(weights: str) -> bool:
     return weights == CONTROL_WEIGHTS
+
+
+def number(value) -> float:
+    """A dataset table's cell as a float: NaN when blank or absent."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
+
+
+def metric_cell(row: dict, metric: str) -> tuple[float, float, float]:
+    """``(value, ci_low, ci_high)`` of ``metric`` in a table row (NaN where blank)."""
+    return (
+        number(row.get(metric)),
+        number(row.get(f"{metric}_ci_low")),
+        number(row.get(f"{metric}_ci_high")),
+    )
+
+
+def interval_text(value: float, low: float, high: float) -> str:
+    """``0.452 [0.361, 0.543]``; the value alone without an interval, ``""`` without a value."""
+    if math.isnan(value):
+        return ""
+    text = f"{value:.3f}"
+    if not (math.isnan(low) or math.isnan(high)):
+        text += f" [{low:.3f}, {high:.3f}]"
+    return text
+
+
+def order_columns(keys) -> list[tuple[str, str]]:
+    """(network, weights) keys: networks in first-seen order; within one, trained (or
+    pre-trained) weights first by name, its random-init control after them."""
+    keys = list(keys)
+    networks = list(dict.fromkeys(n for n, _ in keys))
+    return [
+        k
+        for n in networks
+        for k in sorted((k for k in keys if k[0] == n), key=lambda k: (is_control(k[1]), k[1]))
+    ]

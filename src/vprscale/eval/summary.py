@@ -14,7 +14,14 @@ import csv
 import math
 from pathlib import Path
 
-from vprscale.eval.style import baseline_style, is_control, short_weights
+from vprscale.eval.style import (
+    baseline_style,
+    interval_text,
+    is_control,
+    metric_cell,
+    number,
+    short_weights,
+)
 from vprscale.io import atomic_path, save_text
 
 FAMILIES = ("pixel", "bag-of-words", "SeqSLAM", "CNN trained", "CNN control", "CNN + sequence")
@@ -49,35 +56,22 @@ def row_label(row: dict) -> str:
     return f"{label} [{short_weights(row.get('weights', ''))}]"
 
 
-def _float(value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def best_rows(rows: list[dict], metric: str = "auc") -> dict:
     """``{(reference, query): {family: row}}``: each family's best row on each pair."""
     out: dict = {}
     for r in rows:
         fam = family(r)
-        value = _float(r.get(metric))
+        value = number(r.get(metric))
         if fam is None or math.isnan(value):
             continue
         pair = out.setdefault((r["reference"], r["query"]), {})
-        if fam not in pair or value > _float(pair[fam].get(metric)):
+        if fam not in pair or value > number(pair[fam].get(metric)):
             pair[fam] = r
     return out
 
 
 def _cell(row: dict | None, metric: str) -> str:
-    if row is None:
-        return ""
-    text = f"{_float(row[metric]):.3f}"
-    low, high = _float(row.get(f"{metric}_ci_low")), _float(row.get(f"{metric}_ci_high"))
-    if not (math.isnan(low) or math.isnan(high)):
-        text += f" [{low:.3f}, {high:.3f}]"
-    return text
+    return "" if row is None else interval_text(*metric_cell(row, metric))
 
 
 def markdown_summary(dataset: str, best: dict, metric: str = "auc") -> str:
@@ -118,9 +112,9 @@ def draw_summary(dataset: str, best: dict, output, metric: str = "auc") -> None:
     x = np.arange(len(pairs))
     for i, fam in enumerate(families):
         rows = [best.get(p, {}).get(fam) for p in pairs]
-        vals = np.array([_float(r[metric]) if r else math.nan for r in rows])
-        low = np.array([_float(r.get(f"{metric}_ci_low")) if r else math.nan for r in rows])
-        high = np.array([_float(r.get(f"{metric}_ci_high")) if r else math.nan for r in rows])
+        vals = np.array([number(r[metric]) if r else math.nan for r in rows])
+        low = np.array([number(r.get(f"{metric}_ci_low")) if r else math.nan for r in rows])
+        high = np.array([number(r.get(f"{metric}_ci_high")) if r else math.nan for r in rows])
         has = ~np.isnan(vals)
         yerr = None
         if has.any() and not np.isnan(low[has]).any() and not np.isnan(high[has]).any():
@@ -175,12 +169,12 @@ def terminal_summary(tables: list[str | Path], metric: str = "auc") -> str:
             rows = list(csv.DictReader(fh))
         lines.append(f"{path.stem}:")
         for (reference, query), per in best_rows(rows, metric).items():
-            top = max(per.values(), key=lambda r: _float(r[metric]))
+            top = max(per.values(), key=lambda r: number(r[metric]))
             text = f"  {reference} -> {query}: best {row_label(top)} {_cell(top, metric)}"
             if "CNN trained" in per and "CNN control" in per:
                 text += (
-                    f"; CNN trained {_cell(per['CNN trained'], metric).split(' [')[0]} vs "
-                    f"control {_cell(per['CNN control'], metric).split(' [')[0]}"
+                    f"; CNN trained {number(per['CNN trained'][metric]):.3f} vs "
+                    f"control {number(per['CNN control'][metric]):.3f}"
                 )
             lines.append(text)
     return "\n".join(lines)
