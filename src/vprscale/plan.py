@@ -577,10 +577,14 @@ class Plan:
     def pr_figure(self) -> dict:
         return {}
 
+    def _figures(self, kind: str) -> dict:
+        """The ``figures.<kind>`` section (its defaults filled in by the schema at resolve)."""
+        return self.config["figures"][kind]
+
     def internals_pool(self) -> tuple[str, str]:
         """The (dataset, traverse) whose frames the network figures search for patches:
         ``figures.internals.images``, else the first pair's reference."""
-        conf = ((self.config.get("figures") or {}).get("internals") or {}).get("images")
+        conf = self._figures("internals")["images"]
         if conf:
             return conf["dataset"], conf["traverse"]
         d, ref, _ = self.pairs[0]
@@ -591,13 +595,13 @@ class Plan:
         return {"model": f"results/models/{model}/model.pt", "index": f"results/index/{d}/{t}.json"}
 
     def network_figure(self, model: str) -> dict:
-        conf = (self.config.get("figures") or {}).get("internals") or {}
+        conf = self._figures("internals")
         return {
             "model": model,
-            "layers": list(conf.get("layers", ["conv2", "conv4", "conv5"])),
-            "filters_per_layer": conf.get("filters_per_layer", 4),
-            "k": conf.get("k", 9),
-            "max_images": conf.get("max_images", 200),
+            "layers": list(conf["layers"]),
+            "filters_per_layer": conf["filters_per_layer"],
+            "k": conf["k"],
+            "max_images": conf["max_images"],
         }
 
     def _deciding_model(self) -> str:
@@ -620,33 +624,30 @@ class Plan:
         }
 
     def heatmap_figure(self, dataset: str, reference: str, query: str) -> dict:
-        conf = (self.config.get("figures") or {}).get("heatmaps") or {}
+        conf = self._figures("heatmaps")
         return {
             "dataset": dataset,
             "reference": reference,
             "query": query,
-            "layer": conf.get("layer", "conv5"),
-            "queries": conf.get("queries"),
+            "layer": conf["layer"],
+            "queries": conf["queries"],
             "models": list(self.cnn_models),
             "decided_by": self._deciding_model(),
         }
 
     def similarity_figure(self) -> dict:
-        conf = (self.config.get("figures") or {}).get("similarity") or {}
-        return {"max_side": conf.get("max_side", 600)}
+        return {"max_side": self._figures("similarity")["max_side"]}
 
     def summary(self, dataset: str) -> dict:
-        conf = (self.config.get("figures") or {}).get("layers") or {}
-        return {"dataset": dataset, "metric": conf.get("metric", "auc")}
+        return {"dataset": dataset, "metric": self._figures("layers")["metric"]}
 
     def pivot_table(self, dataset: str) -> dict:
-        conf = (self.config.get("figures") or {}).get("layers") or {}
-        return {"dataset": dataset, "metric": conf.get("metric", "auc")}
+        return {"dataset": dataset, "metric": self._figures("layers")["metric"]}
 
     def layer_figure(self, dataset: str) -> dict:
-        conf = (self.config.get("figures") or {}).get("layers") or {}
-        encoder = conf.get("encoder") or ("multiscale" if "multiscale" in self.encoders else "none")
-        return {"dataset": dataset, "encoder": encoder, "metric": conf.get("metric", "auc")}
+        conf = self._figures("layers")
+        encoder = conf["encoder"] or ("multiscale" if "multiscale" in self.encoders else "none")
+        return {"dataset": dataset, "encoder": encoder, "metric": conf["metric"]}
 
 
 def _record_method(record: str) -> str:
