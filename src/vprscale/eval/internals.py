@@ -151,13 +151,17 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
 
     k, per_layer = int(conf["k"]), int(conf["filters_per_layer"])
     result: dict[str, dict[int, list[float]]] = {}
-    rows = [(layer, f) for layer in layers for f in _strongest(acts[layer], per_layer)]
+    maps = {layer: np.concatenate(chunks) for layer, chunks in acts.items()}  # (N, C, H, W) each
+    patches_of = {
+        layer: top_patches(maps[layer], views, fields[layer], _strongest(maps[layer], per_layer), k)
+        for layer in layers
+    }
+    rows = [(layer, f) for layer in layers for f in patches_of[layer]]
     fig, axes = plt.subplots(
         max(len(rows), 1), k, figsize=(0.9 * k, 0.95 * max(len(rows), 1)), dpi=110, squeeze=False
     )
     for r, (layer, f) in enumerate(rows):
-        a = np.concatenate(acts[layer])
-        patches = top_patches(a, views, fields[layer], [f], k)[f]
+        patches = patches_of[layer][f]
         result.setdefault(layer, {})[f] = [v for v, _ in patches]
         for c in range(k):
             ax = axes[r][c]
@@ -179,8 +183,8 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
     return result
 
 
-def _strongest(chunks: list[np.ndarray], n: int) -> list[int]:
-    """The ``n`` filters of a layer with the highest mean (over images) peak response."""
-    a = np.concatenate(chunks)
+def _strongest(a: np.ndarray, n: int) -> list[int]:
+    """The ``n`` filters of a layer's maps ``a`` (N, C, H, W) with the highest mean (over
+    images) peak response."""
     peak = a.reshape(a.shape[0], a.shape[1], -1).max(axis=2).mean(axis=0)
     return [int(i) for i in np.argsort(-peak, kind="stable")[:n]]

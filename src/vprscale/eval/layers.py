@@ -58,8 +58,9 @@ def layer_rows(rows: list[dict], encoder: str, metric: str) -> dict:
 def draw_layer_figure(
     dataset: str, rows: list[dict], output, encoder: str = "multiscale", metric: str = "auc"
 ) -> dict:
-    """Draw the figure of a dataset table's ``rows`` into ``output`` (PNG, or SVG by suffix);
-    returns what it drew (:func:`layer_rows`)."""
+    """Draw the figure of a dataset table's ``rows`` into ``output``, a path or a list of paths
+    (each PNG or SVG by its suffix: one drawing, saved in each format); returns what it drew
+    (:func:`layer_rows`)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -141,8 +142,9 @@ def draw_layer_figure(
     height = 3.4 * nrows + 1.1
     bottom = (0.25 + 0.2 * -(-len(legend) // ncol)) / height  # the legend's rows
     fig.tight_layout(rect=(0, bottom, 1, 1 - 0.35 / height))
-    with atomic_path(output) as tmp:
-        fig.savefig(tmp, format=Path(output).suffix.lstrip(".") or "png")
+    for path in [output] if isinstance(output, str | Path) else output:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png")
     plt.close(fig)
     return data
 
@@ -152,6 +154,5 @@ def layer_figure(conf: dict, inputs: dict, output: dict) -> dict:
     ``metric``; ``inputs``: ``table`` (the dataset's table CSV); ``output``: ``png`` and ``svg``."""
     with open(inputs["table"], newline="") as fh:
         rows = list(csv.DictReader(fh))
-    data = draw_layer_figure(conf["dataset"], rows, output["png"], conf["encoder"], conf["metric"])
-    draw_layer_figure(conf["dataset"], rows, output["svg"], conf["encoder"], conf["metric"])
-    return data
+    outputs = [output["png"], output["svg"]]
+    return draw_layer_figure(conf["dataset"], rows, outputs, conf["encoder"], conf["metric"])
