@@ -11,8 +11,8 @@ most ``max_side`` pixels a side (the title says so).
 
 from __future__ import annotations
 
-import json
 import math
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -41,12 +41,9 @@ def _reduce(a: np.ndarray, max_side: int) -> tuple[np.ndarray, int]:
     h, w = (-(-a.shape[0] // k)) * k, (-(-a.shape[1] // k)) * k
     pad = np.full((h, w), np.nan, np.float32)
     pad[: a.shape[0], : a.shape[1]] = a
-    with np.errstate(all="ignore"):
-        import warnings
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)
-            return np.nanmax(pad.reshape(h // k, k, w // k, k), axis=(1, 3)), k
+    with warnings.catch_warnings():  # blocks wholly outside the matrix are all-NaN
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return np.nanmax(pad.reshape(h // k, k, w // k, k), axis=(1, 3)), k
 
 
 def panel_label(path: str | Path) -> str:
@@ -70,10 +67,11 @@ def similarity_figure(conf: dict, inputs: dict, output: str) -> dict:
 
     from vprscale.datasets.groundtruth import load_ground_truth
 
-    truth, _ = load_ground_truth(inputs["ground_truth"])
+    truth, meta = load_ground_truth(inputs["ground_truth"])
     mask = truth.hard.toarray().astype(bool)
     has_match = mask.any(axis=1)
     max_side = int(conf.get("max_side", 600))
+    gt, _ = _reduce(mask.astype(np.float32), max_side)  # the same outline on every panel
     paths = list(inputs["matches"])
     ncols = min(4, max(len(paths), 1))
     nrows = -(-max(len(paths), 1) // ncols)
@@ -104,7 +102,6 @@ def similarity_figure(conf: dict, inputs: dict, output: str) -> dict:
             interpolation="nearest",
             aspect="auto",
         )
-        gt, _ = _reduce(mask.astype(np.float32), max_side)
         ax.contour(gt > 0, levels=[0.5], colors="cyan", linewidths=0.5)
         q = np.arange(len(best))
         ax.scatter(best[correct] / k, q[correct] / k, s=5, c="#2ca02c", linewidths=0)
@@ -116,7 +113,6 @@ def similarity_figure(conf: dict, inputs: dict, output: str) -> dict:
         ax.tick_params(labelsize=6)
     for ax in list(axes.flat)[len(paths) :]:
         ax.axis("off")
-    meta = json.loads(str(np.load(inputs["ground_truth"])["meta"]))
     fig.suptitle(
         f"{meta.get('dataset', '')}: {meta.get('reference', '')} (reference) vs "
         f"{meta.get('query', '')} (query) - similarity (bright = similar), ground truth in "
