@@ -422,3 +422,14 @@ def test_selection_on_held_out_places_needs_an_archive_with_them():
     config["train"]["select"] = "places"  # fractal_caffenet's fractals have no held-out places
     with pytest.raises(ConfigError, match=r"model fractal_caffenet.*'fractaldb' has none"):
         resolve(config)
+
+
+def test_select_places_never_keeps_a_pass_without_a_score(store, tmp_path):
+    torch.set_num_threads(1)
+    nan = float("nan")
+    summary, _ = _select_run(
+        store, tmp_path / "n", 4, "places", [(0.1, 0.1), (nan, nan), (0.2, 0.2)]
+    )
+    assert summary["selected_iteration"] == 4
+    with pytest.raises(RuntimeError, match="no validation pass gave a held-out score"):
+        _select_run(store, tmp_path / "m", 2, "places", [(0.1, 0.1), (nan, nan)])

@@ -607,6 +607,13 @@ def _consider_best(state: TrainState, row: Mapping[str, Any]) -> None:
     if state.conf["select"] != "places":
         return
     score = _select_score(state, row)
+    if math.isnan(score):  # e.g. a condition without queries: never selected on
+        state.log.warning(
+            "iteration %d: no held-out score (NaN) at %s; this pass cannot be selected",
+            state.iteration,
+            state.conf["place_layer"],
+        )
+        return
     if state.best is not None and not score > state.best["score"]:
         return
     save_torch(
@@ -628,7 +635,10 @@ def _load_selected(state: TrainState) -> None:
     if state.conf["select"] != "places":
         return
     if state.best is None:
-        raise RuntimeError(f"{state.out}: train.select is 'places' but no pass was validated")
+        raise RuntimeError(
+            f"{state.out}: train.select is 'places' but no validation pass gave a held-out score "
+            "(none ran, or every score was NaN); use train.select: last"
+        )
     best = load_torch(state.out / "best.pt", "best weights")
     if best["iteration"] != state.best["iteration"]:
         raise RuntimeError(
