@@ -1,16 +1,30 @@
-"""One package logger with one format (STYLE 13).
+"""One package logger with one format (STYLE 13), and the two ways a workflow job runs a stage.
 
 A workflow job logs INFO and up to the terminal and DEBUG and up to its rule's log file. When a
 job fails, the terminal gets one line (the error and the log file's path) and the log file gets
 the full traceback, once.
+
+A rule runs its stage either in a process of its own (``script: ../scripts/<rule>.py``, whose one
+line is :func:`run_rule`) or in a thread of the Snakemake process itself (``run:`` calling
+:func:`run_stage`; the workflow profile sets ``force-use-threads``). The second skips an
+interpreter start and the imports (numpy, h5py, scipy, matplotlib: 0.5 to 1.5 s a job), which
+dominate the small evaluation, encoding and matching jobs. Several such jobs share the process, so
+:func:`run_stage` routes each record to the log file of the job whose thread wrote it (threads a
+stage starts through :func:`job_threads` count as the job's), and a stage run this way must not
+change process-wide state (global RNGs, ``torch.set_num_threads``, pyplot, warnings filters,
+``os.environ``): the rules whose stages do (training, weight initialisation, feature extraction,
+the figures that load networks, the downloads and the generators that fork) keep their scripts.
 """
 
 from __future__ import annotations
 
+import importlib
 import inspect
 import logging
 import os
 import sys
+import threading
+from concurrent.futures import ThreadPoolExecutor
 
 LOGGER_NAME = "vprscale"
 FORMAT = "[%(asctime)s %(levelname)s %(name)s] %(message)s"
@@ -95,6 +109,14 @@ def rule_files(files) -> str | list[str] | dict[str, str | list[str]]:
     return files[0] if len(files) == 1 else files
 
 
+def _stage_args(stage, params, input, output, threads) -> tuple[tuple, dict]:
+    params = dict(params.items())
+    conf = params.get("conf", {})
+    inputs = {k: _files(v) for k, v in input.items()}
+    kwargs = {"threads": threads} if "threads" in inspect.signature(stage).parameters else {}
+    return (conf, inputs, rule_files(output)), kwargs
+
+
 def run_rule(smk, stage):
     """What every ``workflow/scripts/<rule>.py`` does: ``stage(conf, inputs, output[, threads])``
     under :func:`run_logged`, with the rule's log.
@@ -105,8 +127,103 @@ def run_rule(smk, stage):
     ``threads`` the rule's ``threads:`` for a stage that takes them. A script reads nothing else
     (never ``snakemake.config``), so that what a job depends on is exactly what it is given.
     """
-    params = dict(smk.params.items())
-    conf = params.get("conf", {})
-    inputs = {k: _files(v) for k, v in smk.input.items()}
-    kwargs = {"threads": smk.threads} if "threads" in inspect.signature(stage).parameters else {}
-    return run_logged(smk.log[0], stage, conf, inputs, rule_files(smk.output), **kwargs)
+    args, kwargs = _stage_args(stage, smk.params, smk.input, smk.output, smk.threads)
+    return run_logged(smk.log[0], stage, *args, **kwargs)
+
+
+# --------------------------------------------------------------------------------------------
+# stages run in a thread of the Snakemake process (rules with ``run: run_stage(...)``)
+
+_job = threading.local()  # .handler: the running job's log file handler, in its threads
+
+
+class StageFailed(Exception):
+    """A stage run by :func:`run_stage` failed; its traceback is in the job's log file."""
+
+
+class _JobLogRouter(logging.Handler):
+    """Hands each record to the log file handler of the job whose thread emitted it."""
+
+    def emit(self, record: logging.LogRecord) -> None:
+        handler = getattr(_job, "handler", None)
+        if handler is not None and record.levelno >= handler.level:
+            handler.handle(record)
+
+
+_setup_lock = threading.Lock()
+
+
+def _in_process_logging() -> None:
+    """Once per process: the terminal handler (INFO, no tracebacks) and the job router."""
+    with _setup_lock:
+        if any(isinstance(h, _JobLogRouter) for h in logger.handlers):
+            return
+        for handler in list(logger.handlers):
+            logger.removeHandler(handler)
+            handler.close()
+        terminal = logging.StreamHandler(sys.stderr)
+        terminal.setLevel(logging.INFO)
+        terminal.setFormatter(_NoTracebackFormatter(FORMAT, datefmt=DATEFMT))
+        logger.addHandler(terminal)
+        logger.addHandler(_JobLogRouter())
+        logger.setLevel(logging.DEBUG)
+        logger.propagate = False
+
+
+def _adopt(handler: logging.Handler | None) -> None:
+    _job.handler = handler
+
+
+def job_threads(max_workers: int) -> ThreadPoolExecutor:
+    """A thread pool whose threads log into the log file of the job that made it (every stage's
+    own pool is made here, so that what its workers log is not lost when it runs in-process)."""
+    return ThreadPoolExecutor(
+        max_workers=max(1, max_workers),
+        initializer=_adopt,
+        initargs=(getattr(_job, "handler", None),),
+    )
+
+
+def stage_function(target: str):
+    """``"package.module.function"`` -> the function (imported on first use)."""
+    module, _, name = target.rpartition(".")
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError) as err:
+        raise ImportError(f"stage {target!r}: no function {name!r} in module {module!r}") from err
+
+
+def run_stage(target: str, input, output, params, log, threads: int = 1):
+    """What a ``run:`` rule does: the stage ``target`` (``"module.function"``) called as
+    :func:`run_rule` calls it, in this thread of the Snakemake process.
+
+    Its records go to the rule's log file (DEBUG and up, with tracebacks) and INFO and up to the
+    terminal, as in a script job. If the stage raises, the traceback goes to the log file only,
+    the terminal gets one line naming the error and the log file, and :class:`StageFailed`
+    (whose message is that line) fails the job.
+    """
+    stage = stage_function(target)
+    args, kwargs = _stage_args(stage, params, input, output, threads)
+    log_file = str(log[0])
+    _in_process_logging()
+    handler = logging.FileHandler(log_file, mode="w")
+    handler.setLevel(logging.DEBUG)
+    handler.setFormatter(logging.Formatter(FORMAT, datefmt=DATEFMT))
+    previous = getattr(_job, "handler", None)
+    _job.handler = handler
+    name = getattr(stage, "__qualname__", target)
+    try:
+        logger.debug(
+            "%s(%s)",
+            name,
+            ", ".join([*map(repr, args), *(f"{k}={v!r}" for k, v in kwargs.items())]),
+        )
+        try:
+            return stage(*args, **kwargs)
+        except Exception as err:
+            line = f"{name} failed: {_describe(err)}  (traceback: {log_file})"
+            logger.error(line, exc_info=True)
+            raise StageFailed(line) from None
+    finally:
+        _job.handler = previous
+        handler.close()

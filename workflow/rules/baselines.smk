@@ -49,8 +49,8 @@ rule openseqslam_preprocess:
     threads: 2
     params:
         conf=stage_conf("openseqslam_preprocess"),
-    script:
-        "../scripts/openseqslam_preprocess.py"
+    run:
+        run_stage("vprscale.baselines.openseqslam.openseqslam_preprocess", input, output, params, log, threads)
 
 
 rule openseqslam_difference:
@@ -66,8 +66,8 @@ rule openseqslam_difference:
     threads: 2
     params:
         conf=stage_conf("openseqslam_difference"),
-    script:
-        "../scripts/openseqslam_difference.py"
+    run:
+        run_stage("vprscale.baselines.openseqslam.openseqslam_difference", input, output, params, log, threads)
 
 
 rule match_seqslam:
@@ -82,8 +82,8 @@ rule match_seqslam:
     threads: 2
     params:
         conf=stage_conf("match_seqslam"),
-    script:
-        "../scripts/match_seqslam.py"
+    run:
+        run_stage("vprscale.baselines.openseqslam.match_seqslam", input, output, params, log, threads)
 
 
 rule seqslam_preprocess:
@@ -98,8 +98,8 @@ rule seqslam_preprocess:
     threads: 2
     params:
         conf=stage_conf("seqslam_preprocess"),
-    script:
-        "../scripts/seqslam_preprocess.py"
+    run:
+        run_stage("vprscale.baselines.sad.seqslam_preprocess", input, output, params, log, threads)
 
 
 rule sad_difference:
@@ -115,8 +115,8 @@ rule sad_difference:
     threads: 4
     params:
         conf=stage_conf("sad_difference"),
-    script:
-        "../scripts/sad_difference.py"
+    run:
+        run_stage("vprscale.baselines.sad.sad_difference", input, output, params, log, threads)
 
 
 rule match_sad:
@@ -129,8 +129,8 @@ rule match_sad:
     threads: 4
     params:
         conf=stage_conf("match_sad"),
-    script:
-        "../scripts/match_sad.py"
+    run:
+        run_stage("vprscale.baselines.sad.match_sad", input, output, params, log, threads)
 
 
 rule match_seqslam_improved:
@@ -145,8 +145,8 @@ rule match_seqslam_improved:
     threads: 2
     params:
         conf=stage_conf("match_seqslam_improved"),
-    script:
-        "../scripts/match_seqslam_improved.py"
+    run:
+        run_stage("vprscale.baselines.seqslam.match_seqslam_improved", input, output, params, log, threads)
 
 
 rule sift_features:
@@ -161,8 +161,8 @@ rule sift_features:
     threads: 2
     params:
         conf=stage_conf("sift_features"),
-    script:
-        "../scripts/sift_features.py"
+    run:
+        run_stage("vprscale.baselines.bow.sift.sift_features", input, output, params, log, threads)
 
 
 rule bow_vocabulary:
@@ -179,8 +179,8 @@ rule bow_vocabulary:
     threads: 2
     params:
         conf=stage_conf("bow_vocabulary"),
-    script:
-        "../scripts/bow_vocabulary.py"
+    run:
+        run_stage("vprscale.baselines.bow.vocabulary.bow_vocabulary", input, output, params, log, threads)
 
 
 rule bow_encode:
@@ -193,8 +193,8 @@ rule bow_encode:
     threads: 1
     params:
         conf=stage_conf("bow_encode"),
-    script:
-        "../scripts/bow_encode.py"
+    run:
+        run_stage("vprscale.baselines.bow.tfidf.bow_encode", input, output, params, log, threads)
 
 
 rule match_bow:
@@ -207,8 +207,8 @@ rule match_bow:
         "results/logs/match_bow/{dataset}/{reference}/{query}.log",
     params:
         conf=stage_conf("match_bow"),
-    script:
-        "../scripts/match_bow.py"
+    run:
+        run_stage("vprscale.baselines.bow.tfidf.match_bow", input, output, params, log, threads)
 
 
 rule verify_bow:

@@ -14,6 +14,7 @@ min_version("8.0")
 try:
     from vprscale.config import ConfigError, reparse_config_overrides
     from vprscale.deep.models import WEIGHT_FILES
+    from vprscale.log import run_stage
     from vprscale.plan import resolve
 except ImportError:
     raise WorkflowError(
@@ -29,6 +30,13 @@ try:
     PLAN = resolve(config, Path(workflow.basedir) / "schemas" / "config.schema.yaml")
 except ConfigError as err:
     raise WorkflowError(str(err)) from None
+
+if not workflow.use_threads:
+    logger.warning(
+        "vprscale: running without force-use-threads (the workflow profile "
+        "workflow/profiles/default sets it): every in-process job will start a Snakemake of its "
+        "own, which is slow (the results are the same)"
+    )
 
 NEVER = "(?!x)x"  # a regex that matches nothing
 

@@ -84,8 +84,8 @@ rule index_traverse:
         "results/logs/index_traverse/{dataset}/{traverse}.log",
     params:
         conf=stage_conf("index_traverse"),
-    script:
-        "../scripts/index_traverse.py"
+    run:
+        run_stage("vprscale.datasets.stages.index_traverse", input, output, params, log, threads)
 
 
 # Ground truth of a pair over the frames of its two indexes: alignment and counts checked, the
@@ -99,5 +99,5 @@ rule ground_truth:
         "results/logs/ground_truth/{dataset}/{reference}/{query}.log",
     params:
         conf=stage_conf("ground_truth"),
-    script:
-        "../scripts/ground_truth.py"
+    run:
+        run_stage("vprscale.datasets.stages.ground_truth", input, output, params, log, threads)

@@ -65,8 +65,8 @@ rule curate:
     threads: 2
     params:
         conf=stage_conf("curate"),
-    script:
-        "../scripts/curate.py"
+    run:
+        run_stage("vprscale.deep.curate.curate", input, output, params, log, threads)
 
 
 # The scaling study's stores: a curated store restricted to a seeded, nested subset of its
@@ -82,8 +82,8 @@ rule subset_store:
         subset=alternatives(PLAN.subsets),
     params:
         conf=stage_conf("subset_store"),
-    script:
-        "../scripts/subset_store.py"
+    run:
+        run_stage("vprscale.deep.scaling.subset_store", input, output, params, log, threads)
 
 
 # The scaling study's table and figure: held-out places and benchmark auc against the number
@@ -109,8 +109,8 @@ rule scaling_table:
         "results/logs/scaling_table.log",
     params:
         conf=stage_conf("scaling_table"),
-    script:
-        "../scripts/scaling_table.py"
+    run:
+        run_stage("vprscale.deep.scaling.scaling_table", input, output, params, log, threads)
 
 
 # FractalDB-style classes of iterated-function-system fractals, written as a curated store.

@@ -49,8 +49,8 @@ for name, spec in PLAN.encoders.items():
             threads: 2
             params:
                 conf=stage_conf("fit_encoder", encoder=name),
-            script:
-                "../scripts/fit_encoder.py"
+            run:
+                run_stage("vprscale.encoders.encode.fit_encoder", input, output, params, log, threads)
 
     rule:
         name:
@@ -66,5 +66,5 @@ for name, spec in PLAN.encoders.items():
         threads: 1
         params:
             conf=stage_conf("encode", encoder=name),
-        script:
-            "../scripts/encode.py"
+        run:
+            run_stage("vprscale.encoders.encode.encode", input, output, params, log, threads)

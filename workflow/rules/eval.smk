@@ -34,8 +34,8 @@ rule evaluate:
         "results/logs/evaluate/{dataset}/{reference}/{query}/{method}.log",
     params:
         conf=stage_conf("evaluate"),
-    script:
-        "../scripts/evaluate.py"
+    run:
+        run_stage("vprscale.eval.evaluate.evaluate", input, output, params, log, threads)
 
 
 # cnn matches: the same evaluation, one job per (pair, model) over its rows (layer x encoder),
@@ -62,8 +62,8 @@ for group, (rows, models) in PLAN.cnn_groups().items():
             model=alternatives(models),
         params:
             conf=stage_conf("evaluate_cnn"),
-        script:
-            "../scripts/evaluate_cnn.py"
+        run:
+            run_stage("vprscale.eval.evaluate.evaluate_cnn", input, output, params, log, threads)
 
 
 # sequence-matched cnn rows (method cnn+seq): one evaluation per match file.
@@ -77,8 +77,8 @@ rule evaluate_sequence:
         "results/logs/evaluate/{dataset}/{reference}/{query}/cnn+seq/{model}/{layer}/{encoder}.log",
     params:
         conf=stage_conf("evaluate_sequence"),
-    script:
-        "../scripts/evaluate_sequence.py"
+    run:
+        run_stage("vprscale.eval.evaluate.evaluate_sequence", input, output, params, log, threads)
 
 
 rule dataset_table:
@@ -110,8 +110,8 @@ rule dataset_table:
         "results/logs/dataset_table/{dataset}.log",
     params:
         conf=stage_conf("dataset_table"),
-    script:
-        "../scripts/dataset_table.py"
+    run:
+        run_stage("vprscale.eval.tables.dataset_table", input, output, params, log, threads)
 
 
 rule auc_table:
@@ -129,8 +129,8 @@ rule auc_table:
         "results/logs/auc_table.log",
     params:
         conf=stage_conf("auc_table"),
-    script:
-        "../scripts/auc_table.py"
+    run:
+        run_stage("vprscale.eval.tables.auc_table", input, output, params, log, threads)
 
 
 # The encoders side by side on each network's last conv layer (the paper's Figure 5).
@@ -157,8 +157,8 @@ rule encoder_table:
         "results/logs/encoder_table/{dataset}.log",
     params:
         conf=stage_conf("encoder_table"),
-    script:
-        "../scripts/encoder_table.py"
+    run:
+        run_stage("vprscale.eval.tables.encoder_table", input, output, params, log, threads)
 
 
 rule pr_figure:
@@ -180,8 +180,8 @@ rule pr_figure:
         "results/logs/pr_figure/{dataset}/{reference}/{query}.log",
     params:
         conf=stage_conf("pr_figure"),
-    script:
-        "../scripts/pr_figure.py"
+    run:
+        run_stage("vprscale.eval.figures.pr_figure", input, output, params, log, threads)
 
 
 rule layer_figure:
@@ -200,8 +200,8 @@ rule layer_figure:
         "results/logs/layer_figure/{dataset}.log",
     params:
         conf=stage_conf("layer_figure"),
-    script:
-        "../scripts/layer_figure.py"
+    run:
+        run_stage("vprscale.eval.layers.layer_figure", input, output, params, log, threads)
 
 
 rule pivot_table:
@@ -226,8 +226,8 @@ rule pivot_table:
         "results/logs/pivot_table/{dataset}.log",
     params:
         conf=stage_conf("pivot_table"),
-    script:
-        "../scripts/pivot_table.py"
+    run:
+        run_stage("vprscale.eval.pivot.pivot_table", input, output, params, log, threads)
 
 
 rule summary:
@@ -252,8 +252,8 @@ rule summary:
         "results/logs/summary/{dataset}.log",
     params:
         conf=stage_conf("summary"),
-    script:
-        "../scripts/summary.py"
+    run:
+        run_stage("vprscale.eval.summary.summary", input, output, params, log, threads)
 
 
 rule similarity_figure:
@@ -275,8 +275,8 @@ rule similarity_figure:
         "results/logs/similarity_figure/{dataset}/{reference}/{query}.log",
     params:
         conf=stage_conf("similarity_figure"),
-    script:
-        "../scripts/similarity_figure.py"
+    run:
+        run_stage("vprscale.eval.similarity.similarity_figure", input, output, params, log, threads)
 
 
 rule network_figure:

@@ -37,8 +37,8 @@ for group, (rows, models) in PLAN.cnn_groups().items():
         threads: 2
         params:
             conf=stage_conf("match_cnn"),
-        script:
-            "../scripts/match_cnn.py"
+        run:
+            run_stage("vprscale.match.cnn.match_cnn", input, output, params, log, threads)
 
 
 rule match_sequence:
@@ -51,5 +51,5 @@ rule match_sequence:
     threads: 2
     params:
         conf=stage_conf("match_sequence"),
-    script:
-        "../scripts/match_sequence.py"
+    run:
+        run_stage("vprscale.match.sequence.match_sequence", input, output, params, log, threads)

@@ -68,13 +68,12 @@ import numbers
 import os
 import time
 from collections.abc import Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from typing import Any
 
 import numpy as np
 
 from vprscale.defaults import merge_defaults
-from vprscale.log import logger
+from vprscale.log import job_threads, logger
 from vprscale.match.matchfile import Matches, save_matches
 
 DEFAULT_CONF: dict[str, Any] = {
@@ -290,7 +289,7 @@ def read_frames(
     up to 4; OpenCV releases the GIL), in order; ``what`` names the progress logged every 500."""
     if num_workers is None:
         num_workers = min(4, os.cpu_count() or 1)
-    with ThreadPoolExecutor(max_workers=max(1, num_workers)) as pool:
+    with job_threads(num_workers) as pool:
         for i, img in enumerate(pool.map(load, paths)):
             out[i] = img
             if (i + 1) % _PROGRESS_EVERY == 0 and i + 1 < len(paths):
@@ -340,7 +339,7 @@ def run_blocks(fn, blocks: list[tuple[int, int]], num_threads: int | None) -> No
         for b in blocks:
             fn(*b)
     else:
-        with ThreadPoolExecutor(max_workers=threads) as pool:
+        with job_threads(threads) as pool:
             list(pool.map(lambda b: fn(*b), blocks))
 
 

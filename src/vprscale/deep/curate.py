@@ -131,7 +131,7 @@ from vprscale.deep.store import (
 )
 from vprscale.defaults import as_float, as_int, merge_defaults
 from vprscale.io import atomic_path, save_text
-from vprscale.log import logger
+from vprscale.log import job_threads, logger
 
 DEFAULT_CURATE_CONF: dict[str, Any] = {
     "size": 256,
@@ -491,7 +491,7 @@ def curate_archive(
 
     cameras: list[_Camera] = []
     progress_every = max(1, len(listing) // 10)
-    with ThreadPoolExecutor(max_workers=num_workers) as pool:
+    with job_threads(num_workers) as pool:
         for i, (camera, files) in enumerate(listing):
             cam = _curate_camera(camera, files, conf, out_dir, pool)
             cameras.append(cam)

@@ -5,7 +5,13 @@ from __future__ import annotations
 
 import json
 
-from vprscale.eval.style import baseline_style, is_control, network_colour, short_weights
+from vprscale.eval.style import (
+    baseline_style,
+    is_control,
+    network_colour,
+    short_weights,
+    subplots,
+)
 from vprscale.io import atomic_path
 
 
@@ -32,12 +38,8 @@ def pr_figure(conf: dict, inputs: dict, output: str) -> None:
         inputs: ``records``, the pair's evaluation records (``.json``), one curve each.
         output: the figure (``.png``).
     """
-    import matplotlib
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(8.2, 4.2), dpi=120)
+    fig, ax = subplots(figsize=(8.2, 4.2), dpi=120)
     title = ""
     for path in inputs["records"]:
         with open(path) as fh:
@@ -61,25 +63,18 @@ def pr_figure(conf: dict, inputs: dict, output: str) -> None:
     fig.tight_layout()
     with atomic_path(output) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)
 
 
 def encoder_figure(dataset: str, encoders: list[str], rows: list[dict], output) -> None:
     """Grouped bars (the paper's Figure 5): one panel per pair, a group per network and weights,
     a bar per encoder (auc at the network's last conv layer), with the rows' bootstrap intervals
     as error bars where the table has them."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
     pairs = list(dict.fromkeys((r["reference"], r["query"]) for r in rows)) or [("", "")]
     ncols = min(3, len(pairs))
     nrows = -(-len(pairs) // ncols)
-    fig, axes = plt.subplots(
-        nrows, ncols, figsize=(4.4 * ncols, 3.6 * nrows), dpi=110, squeeze=False
-    )
+    fig, axes = subplots(nrows, ncols, figsize=(4.4 * ncols, 3.6 * nrows), dpi=110, squeeze=False)
     width = 0.8 / max(len(encoders), 1)
     for ax, pair in zip(axes.flat, pairs, strict=False):
         sub = [r for r in rows if (r["reference"], r["query"]) == pair]
@@ -117,4 +112,3 @@ def encoder_figure(dataset: str, encoders: list[str], rows: list[dict], output) 
     fig.tight_layout(rect=(0, 0, 1, 0.95))
     with atomic_path(output) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)

@@ -24,6 +24,7 @@ from vprscale.eval.style import (
     network_colour,
     order_columns,
     short_weights,
+    subplots,
 )
 from vprscale.io import atomic_path
 
@@ -61,10 +62,6 @@ def draw_layer_figure(
     """Draw the figure of a dataset table's ``rows`` into ``output``, a path or a list of paths
     (each PNG or SVG by its suffix: one drawing, saved in each format); returns what it drew
     (:func:`layer_rows`)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
     from matplotlib.patches import Patch
 
@@ -74,7 +71,7 @@ def draw_layer_figure(
     pairs = [p for p, d in data.items() if d["bars"]] or list(data) or [("", "")]
     ncols = min(3, len(pairs))
     nrows = -(-len(pairs) // ncols)
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         nrows, ncols, figsize=(5.2 * ncols, 3.4 * nrows + 1.1), dpi=110, squeeze=False
     )
     x = np.arange(len(LAYER_COLUMNS))
@@ -145,7 +142,6 @@ def draw_layer_figure(
     for path in [output] if isinstance(output, str | Path) else output:
         with atomic_path(path) as tmp:
             fig.savefig(tmp, format=Path(path).suffix.lstrip(".") or "png")
-    plt.close(fig)
     return data
 
 

@@ -12,7 +12,6 @@ most ``max_side`` pixels a side (the title says so).
 from __future__ import annotations
 
 import math
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -39,11 +38,15 @@ def _reduce(a: np.ndarray, max_side: int) -> tuple[np.ndarray, int]:
     if k == 1:
         return a, 1
     h, w = (-(-a.shape[0] // k)) * k, (-(-a.shape[1] // k)) * k
-    pad = np.full((h, w), np.nan, np.float32)
-    pad[: a.shape[0], : a.shape[1]] = a
-    with warnings.catch_warnings():  # blocks wholly outside the matrix are all-NaN
-        warnings.simplefilter("ignore", RuntimeWarning)
-        return np.nanmax(pad.reshape(h // k, k, w // k, k), axis=(1, 3)), k
+    # nanmax without its all-NaN warning (no warnings filter: this may run in a thread beside
+    # other jobs): NaN and the padding count as -inf, and a block with no number is NaN
+    pad = np.full((h, w), -np.inf, np.float32)
+    pad[: a.shape[0], : a.shape[1]] = np.where(np.isnan(a), -np.inf, a)
+    valid = np.zeros((h, w), bool)
+    valid[: a.shape[0], : a.shape[1]] = ~np.isnan(a)
+    blocks = pad.reshape(h // k, k, w // k, k).max(axis=(1, 3))
+    blocks[~valid.reshape(h // k, k, w // k, k).any(axis=(1, 3))] = np.nan
+    return blocks, k
 
 
 def panel_label(path: str | Path) -> str:
@@ -60,12 +63,9 @@ def similarity_figure(conf: dict, inputs: dict, output: str) -> dict:
     """Rule ``similarity_figure``: ``conf``: ``max_side``; ``inputs``: ``matches`` (match files)
     and ``ground_truth``; ``output``: the figure (PNG). Returns each panel's best-match accuracy
     (R@1 over queries with a true match)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
     from vprscale.datasets.groundtruth import load_ground_truth
+    from vprscale.eval.style import subplots
 
     truth, meta = load_ground_truth(inputs["ground_truth"])
     mask = truth.hard.toarray().astype(bool)
@@ -75,9 +75,7 @@ def similarity_figure(conf: dict, inputs: dict, output: str) -> dict:
     paths = list(inputs["matches"])
     ncols = min(4, max(len(paths), 1))
     nrows = -(-max(len(paths), 1) // ncols)
-    fig, axes = plt.subplots(
-        nrows, ncols, figsize=(3.1 * ncols, 3.2 * nrows), dpi=110, squeeze=False
-    )
+    fig, axes = subplots(nrows, ncols, figsize=(3.1 * ncols, 3.2 * nrows), dpi=110, squeeze=False)
     scores = {}
     for ax, path in zip(axes.flat, paths, strict=False):
         sim = _dense(path, mask.shape[1])
@@ -124,5 +122,4 @@ def similarity_figure(conf: dict, inputs: dict, output: str) -> dict:
     fig.tight_layout(rect=(0, 0, 1, 0.96))
     with atomic_path(output) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)
     return scores

@@ -88,3 +88,12 @@ def order_columns(keys) -> list[tuple[str, str]]:
         for n in networks
         for k in sorted((k for k in keys if k[0] == n), key=lambda k: (is_control(k[1]), k[1]))
     ]
+
+
+def subplots(*args, figsize: tuple[float, float], dpi: int, **kwargs):
+    """``(figure, axes)`` as ``pyplot.subplots`` gives them, on a bare :class:`Figure` (no pyplot:
+    its global state is not shared with the other jobs that may run in the same process)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, dpi=dpi)
+    return fig, fig.subplots(*args, **kwargs)

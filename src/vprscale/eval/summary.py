@@ -21,6 +21,7 @@ from vprscale.eval.style import (
     metric_cell,
     number,
     short_weights,
+    subplots,
 )
 from vprscale.io import atomic_path, save_text
 
@@ -99,15 +100,11 @@ def markdown_summary(dataset: str, best: dict, metric: str = "auc") -> str:
 
 def draw_summary(dataset: str, best: dict, output, metric: str = "auc") -> None:
     """Grouped bars: one group per pair, one bar per family (its best row), error bars."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import numpy as np
 
     pairs = list(best) or [("", "")]
     families = [f for f in FAMILIES if any(f in p for p in best.values())] or list(FAMILIES)
-    fig, ax = plt.subplots(figsize=(1.6 + 1.35 * len(pairs), 3.8), dpi=110)
+    fig, ax = subplots(figsize=(1.6 + 1.35 * len(pairs), 3.8), dpi=110)
     width = 0.84 / len(families)
     x = np.arange(len(pairs))
     for i, fam in enumerate(families):
@@ -142,7 +139,6 @@ def draw_summary(dataset: str, best: dict, output, metric: str = "auc") -> None:
     fig.tight_layout()
     with atomic_path(output) as tmp:
         fig.savefig(tmp, format=Path(output).suffix.lstrip(".") or "png")
-    plt.close(fig)
 
 
 def summary(conf: dict, inputs: dict, output: dict) -> dict:

@@ -11,7 +11,6 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -19,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from vprscale.io import atomic_path, open_h5, read_image
-from vprscale.log import logger
+from vprscale.log import job_threads, logger
 
 FORMAT = "vprscale-sift-1"
 DESCRIPTOR_DIM = 128
@@ -216,7 +215,7 @@ def write_sift(
     with (
         atomic_path(output_h5) as tmp,
         h5py.File(tmp, "w") as h5,
-        ThreadPoolExecutor(max(1, threads)) as pool,
+        job_threads(threads) as pool,
     ):
         results = pool.map(lambda p: _extract_file(p, extract_conf), paths)
         for i, (name, feats) in enumerate(zip(names, results, strict=True)):

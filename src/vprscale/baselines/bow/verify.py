@@ -10,14 +10,13 @@ from __future__ import annotations
 
 import time
 from collections.abc import Mapping
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 
 from vprscale.baselines.bow.sift import SiftFeatures, load_sift, open_sift
-from vprscale.log import logger
+from vprscale.log import job_threads, logger
 from vprscale.match.matchfile import Matches, load_matches, save_matches
 from vprscale.match.similarity import TopK, topk_from_similarity
 
@@ -196,7 +195,7 @@ def verify_candidates(
     n_q = cand_idx.shape[0]
     # one BLAS thread per worker: the (N_q, N_r) products are small, and OpenBLAS threads
     # spinning beside the pool's threads made the ratio test about twice as slow
-    with threadpool_limits(1, user_api="blas"), ThreadPoolExecutor(max(1, threads)) as pool:
+    with threadpool_limits(1, user_api="blas"), job_threads(threads) as pool:
         return (
             np.stack(list(pool.map(verify_query, range(n_q))))
             if n_q
