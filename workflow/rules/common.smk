@@ -31,13 +31,6 @@ try:
 except ConfigError as err:
     raise WorkflowError(str(err)) from None
 
-if not workflow.use_threads:
-    logger.warning(
-        "vprscale: running without force-use-threads (the workflow profile "
-        "workflow/profiles/default sets it): every in-process job will start a Snakemake of its "
-        "own, which is slow (the results are the same)"
-    )
-
 NEVER = "(?!x)x"  # a regex that matches nothing
 
 
@@ -73,3 +66,12 @@ wildcard_constraints:
     layer=alternatives(label for rows in PLAN.model_rows.values() for label, _ in rows),
     encoder=alternatives(PLAN.encoder_names),
     weightfile=alternatives(WEIGHT_FILES),
+
+
+onstart:
+    if not workflow.use_threads:
+        logger.warning(
+            "vprscale: running without force-use-threads (the workflow profile "
+            "workflow/profiles/default sets it): each run: job starts a Snakemake of its own, "
+            "which is slow (the results are the same)"
+        )
