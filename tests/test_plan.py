@@ -25,6 +25,12 @@ GENERATED = {
     r"match_cnn_\{group\}": "match_cnn",
     r"evaluate_cnn_\{group\}": "evaluate_cnn",
 }
+README_NAMES = {
+    r"fit_\{name\}": "fit_<encoder>",
+    r"encode_\{name\}": "encode_<encoder>",
+    r"match_cnn_\{group\}": "match_cnn_<group>",
+    r"evaluate_cnn_\{group\}": "evaluate_cnn_<group>",
+}
 
 
 def default_config() -> dict:
@@ -37,8 +43,8 @@ def plan():
     return resolve(default_config())
 
 
-def _script_stage(path: Path) -> tuple[str, str]:
-    """(module, function) that a script hands to run_rule; asserts it does nothing else."""
+def _script_stage(path: Path) -> str:
+    """``module.function`` that a script hands to run_rule; asserts it does nothing else."""
     tree = ast.parse(path.read_text())
     imports = {
         alias.asname or alias.name: node.module
@@ -56,45 +62,78 @@ def _script_stage(path: Path) -> tuple[str, str]:
     assert isinstance(call.func, ast.Name) and call.func.id == "run_rule", path.name
     assert [a.id for a in call.args][0] == "snakemake", path.name
     stage = call.args[1].id
-    return imports[stage], stage
+    return f"{imports[stage]}.{stage}"
+
+
+RUN_STAGE = 'run_stage("([\\w.]+)", input, output, params, log, threads)'
+
+
+def rule_stages() -> dict[str, tuple[str, str, str]]:
+    """Every rule that runs a stage: name -> (rule file, how: its script's path or ``run_stage``,
+    the stage function's ``module.function``), from the rule files' text."""
+    found = {}
+    for smk in sorted(RULES.glob("*.smk")):
+        text = smk.read_text()
+        names = re.findall(r"^rule (\w+):|^\s+rule:\n\s+name:\n\s+f\"([^\"]+)\"", text, re.M)
+        runs = re.findall(r'"\.\./(scripts/\w+\.py)"|' + RUN_STAGE, text)
+        names = [a or b for a, b in names if not (a or "").endswith("_all")]
+        names = [n for n in names if n not in ("tables", "figures")]
+        for name, (script, target) in zip(names, runs, strict=True):
+            how = script or "run_stage"
+            found[name] = (smk.name, how, target or _script_stage(REPO / "workflow" / script))
+    return found
 
 
 def test_no_script_reads_the_workflow_config():
     scripts = sorted(SCRIPTS.glob("*.py"))
-    assert len(scripts) > 30
+    assert len(scripts) > 5
     for path in scripts:
         text = path.read_text()
         assert not re.search(r"\.config\b", text), f"{path.name} reads snakemake.config"
         assert "params." not in text and "wildcards" not in text, path.name
 
 
-def test_every_script_calls_the_stage_function_of_its_name():
-    for path in sorted(SCRIPTS.glob("*.py")):
-        module, stage = _script_stage(path)
-        assert stage == path.stem, f"{path.name} calls {stage}"
+def test_every_rule_runs_the_stage_function_of_its_name():
+    stages = rule_stages()
+    assert len(stages) > 40
+    for name, (smk, how, target) in stages.items():
+        module, _, stage = target.rpartition(".")
+        pattern = next((p for p in GENERATED if re.fullmatch(p, name)), None)
+        expected = GENERATED[pattern] if pattern else name
+        assert stage == expected, f"{smk}: rule {name} runs {target}"
+        if how != "run_stage":
+            assert how == f"scripts/{stage}.py", f"{smk}: rule {name} runs {how}"
         func = getattr(importlib.import_module(module), stage)
         params = list(inspect.signature(func).parameters)
-        assert params[:3] == ["conf", "inputs", "output"], f"{module}.{stage}{params}"
-        assert set(params[3:]) <= {"threads"}, f"{module}.{stage}{params}"
+        assert params[:3] == ["conf", "inputs", "output"], f"{target}{params}"
+        assert set(params[3:]) <= {"threads"}, f"{target}{params}"
+    used = {how for _, how, _ in stages.values()}
+    assert {f"scripts/{p.name}" for p in SCRIPTS.glob("*.py")} <= used, "a script no rule runs"
 
 
-def test_every_rule_runs_the_script_of_its_name():
-    rules = {}
-    for smk in sorted(RULES.glob("*.smk")):
-        text = smk.read_text()
-        names = re.findall(r"^rule (\w+):|^\s+rule:\n\s+name:\n\s+f\"([^\"]+)\"", text, re.M)
-        scripts = re.findall(r"\"\.\./scripts/(\w+)\.py\"", text)
-        runs = [n for n in names if not (n[0] or "").endswith("_all")]
-        rules.update({(a or b): smk.name for a, b in runs})
-        for (plain, generated), script in zip(
-            [n for n in runs if n[0] not in ("tables", "figures")], scripts, strict=True
-        ):
-            if plain:
-                assert script == plain, f"{smk.name}: rule {plain} runs {script}.py"
-            else:
-                pattern = next(p for p in GENERATED if re.fullmatch(p, generated))
-                assert script == GENERATED[pattern], f"{smk.name}: {generated} runs {script}.py"
-    assert {p.stem for p in SCRIPTS.glob("*.py")} <= {*rules, *GENERATED.values()}
+def test_the_stages_that_change_process_state_keep_a_process_of_their_own():
+    """Training, initialisation (torch's global RNG), extraction and the figures that load
+    networks (torch.set_num_threads), the BoW verification (threadpool_limits), the generators
+    (fork, process pools) and the downloads run as scripts; everything else runs in-process."""
+    own = {n for n, (_, how, _) in rule_stages().items() if how != "run_stage"}
+    assert own == {
+        "download_dataset",
+        "download_weights",
+        "generate_fractals",
+        "generate_route_benchmark",
+        "generate_webcams",
+        "init_model",
+        "train_model",
+        "extract_features",
+        "network_figure",
+        "heatmap_figure",
+        "verify_bow",
+    }
+    for name, (_, how, target) in rule_stages().items():
+        if how == "run_stage":
+            source = inspect.getsource(importlib.import_module(target.rpartition(".")[0]))
+            for banned in ("pyplot", "set_num_threads", "threadpool_limits", "manual_seed"):
+                assert banned not in source, f"in-process stage {target}: module uses {banned}"
 
 
 def test_each_rule_conf_holds_what_its_stage_reads(plan):
@@ -150,18 +189,17 @@ def test_resolve_names_the_key_of_a_bad_config():
         resolve(config)
 
 
-def test_readme_lists_every_rule_script_and_function():
+def test_readme_lists_every_rule_how_it_runs_and_its_function():
     readme = (REPO / "README.md").read_text()
     rows = re.findall(
-        r"^\| `(\w+\.smk)` \| `([\w<>]+)` \| `scripts/(\w+)\.py` \| `([\w.]+)` \|$", readme, re.M
+        r"^\| `(\w+\.smk)` \| `([\w<>]+)` \| `([\w/.]+)` \| `([\w.]+)` \|$", readme, re.M
     )
-    listed = {script: (smk, rule, func) for smk, rule, script, func in rows}
-    assert set(listed) == {p.stem for p in SCRIPTS.glob("*.py")}
-    for path in SCRIPTS.glob("*.py"):
-        module, stage = _script_stage(path)
-        smk, rule, func = listed[path.stem]
-        assert func == f"{module}.{stage}", path.name
-        assert f'"../scripts/{path.stem}.py"' in (RULES / smk).read_text(), (smk, path.name)
+    listed = {rule: (smk, how, func) for smk, rule, how, func in rows}
+    shown = {}  # the README's name of each rule: fit_<encoder> for the generated fit_{name}
+    for name, row in rule_stages().items():
+        pattern = next((p for p in GENERATED if re.fullmatch(p, name)), None)
+        shown[README_NAMES[pattern] if pattern else name] = row
+    assert listed == shown
 
 
 @pytest.mark.parametrize(
