@@ -18,6 +18,7 @@ the figures that load networks, the downloads and the generators that fork) keep
 
 from __future__ import annotations
 
+import ctypes
 import importlib
 import inspect
 import logging
@@ -170,8 +171,42 @@ def _in_process_logging() -> None:
         logger.propagate = False
 
 
-def _adopt(handler: logging.Handler | None) -> None:
+def _adopt(handler: logging.Handler | None, threads: int | None) -> None:
     _job.handler = handler
+    _job.threads = threads
+    if threads is not None:
+        limit_threads(threads)
+
+
+def limit_threads(threads: int) -> None:
+    """Give the calling thread the BLAS and OpenMP thread count ``threads``, as a job process
+    with ``OMP_NUM_THREADS=OPENBLAS_NUM_THREADS=threads`` has: numpy's and scipy's OpenBLAS
+    through ``openblas_set_num_threads_local``, every loaded OpenMP runtime (faiss's, and the
+    OpenBLAS that faiss brings, which runs on it) through ``omp_set_num_threads``; both are
+    per-thread settings, so jobs beside this one keep theirs. A BLAS product can round
+    differently with another thread count (it splits its sums otherwise), so an in-process
+    stage computes bit for bit what its process did."""
+    from threadpoolctl import threadpool_info
+
+    for lib in threadpool_info():
+        handle = _native(lib["filepath"])
+        if lib["internal_api"] == "openblas":
+            setter = getattr(handle, "openblas_set_num_threads_local", None)
+        elif lib["internal_api"] == "openmp":
+            setter = getattr(handle, "omp_set_num_threads", None)
+        else:
+            setter = None
+        if setter is not None:
+            setter(ctypes.c_int(max(1, int(threads))))
+
+
+_natives: dict[str, ctypes.CDLL] = {}
+
+
+def _native(path: str) -> ctypes.CDLL:
+    if path not in _natives:
+        _natives[path] = ctypes.CDLL(path)
+    return _natives[path]
 
 
 def job_threads(max_workers: int) -> ThreadPoolExecutor:
@@ -180,7 +215,7 @@ def job_threads(max_workers: int) -> ThreadPoolExecutor:
     return ThreadPoolExecutor(
         max_workers=max(1, max_workers),
         initializer=_adopt,
-        initargs=(getattr(_job, "handler", None),),
+        initargs=(getattr(_job, "handler", None), getattr(_job, "threads", None)),
     )
 
 
@@ -209,8 +244,10 @@ def run_stage(target: str, input, output, params, log, threads: int = 1):
     handler = logging.FileHandler(log_file, mode="w")
     handler.setLevel(logging.DEBUG)
     handler.setFormatter(logging.Formatter(FORMAT, datefmt=DATEFMT))
-    previous = getattr(_job, "handler", None)
-    _job.handler = handler
+    previous = getattr(_job, "handler", None), getattr(_job, "threads", None)
+    import faiss  # noqa: F401  (loaded first, so that its OpenMP runtime gets the job's threads)
+
+    _adopt(handler, threads)
     name = getattr(stage, "__qualname__", target)
     try:
         logger.debug(
@@ -225,5 +262,5 @@ def run_stage(target: str, input, output, params, log, threads: int = 1):
             logger.error(line, exc_info=True)
             raise StageFailed(line) from None
     finally:
-        _job.handler = previous
+        _job.handler, _job.threads = previous
         handler.close()
