@@ -8,9 +8,10 @@ Usage::
 Runs every step of :mod:`vprscale.baselines.bow` with the default config (overridable vocabulary
 size and verification depth) on the reference traverse (default day_left) and the query traverse
 (default night_right), 200 frames each, in a temporary folder: SIFT extraction (images/s),
-vocabulary (k-means on the reference only), encoding (images/s), bow matching, and geometric
-verification (pairs/s). Prints R@1 within +-2 frames (frame i shows the place of frame i) and
-the ``auc`` (and ``auc_vprbench``) of :func:`vprscale.eval.evaluate.evaluate_matches` for
+vocabulary (k-means on the reference only; then faiss.Kmeans alone on the same sample, same K,
+iterations, seed and threads, and the ratio of the two), encoding (images/s), bow matching, and
+geometric verification (pairs/s). Prints R@1 within +-2 frames (frame i shows the place of frame
+i) and the ``auc`` (and ``auc_vprbench``) of :func:`vprscale.eval.evaluate.evaluate_matches` for
 ``bow`` and ``bow_verified``, and the peak resident memory.
 """
 
@@ -112,6 +113,22 @@ def main(argv: list[str] | None = None) -> int:
             {"sift": str(tmp / "ref.h5")},
             str(tmp / "voc.npz"),
         )
+        # the same k-means with nothing around it: faiss.Kmeans on the very sample the stage
+        # drew (same descriptors, K, iterations, seed and threads), read outside the timing
+        files = [tmp / "ref.h5"]
+        _, sizes = vocabulary.count_descriptors(files)
+        total = sum(s[2] for s in sizes)
+        n_sample = min(total, conf["max_descriptors"])
+        rng = np.random.default_rng(conf["seed"])
+        chosen = np.sort(rng.choice(total, size=n_sample, replace=False))
+        sample = vocabulary.sample_descriptors(files, sizes, chosen)
+        km = faiss.Kmeans(
+            sample.shape[1], conf["vocabulary_size"], niter=conf["kmeans_niter"], seed=conf["seed"]
+        )
+        timed(f"  faiss.Kmeans alone on the same {n_sample} descriptors", km.train, sample)
+        with np.load(tmp / "voc.npz") as voc:
+            same = np.array_equal(voc["centroids"], km.centroids)
+        rows.append((f"  (same centroids as the stage: {same})", float("nan"), ""))
         timed(
             "encoding, reference (idf fitted here)",
             tfidf.bow_encode,
@@ -168,7 +185,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     width = max(len(r[0]) for r in rows) + 2
     for label, dt, extra in rows:
-        print(f"  {label:<{width}} {dt:8.2f} s  {extra}")
+        print(f"  {label:<{width}} {dt:8.2f} s  {extra}" if dt == dt else f"  {label}")
+    stage = next(dt for label, dt, _ in rows if label.startswith("vocabulary"))
+    alone = next(dt for label, dt, _ in rows if "faiss.Kmeans alone" in label)
+    print(f"  vocabulary stage / faiss.Kmeans alone: {stage / alone:.2f}x (target <= 1.2x)")
     for name, m in (("bow", matches), ("bow_verified", verified)):
         ev = evaluate_matches(m.similarity, gt)
         r1 = float(np.mean(np.abs(m.similarity.argmax(axis=1) - q_idx) <= 2))
