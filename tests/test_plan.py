@@ -112,9 +112,11 @@ def test_every_rule_runs_the_stage_function_of_its_name():
 
 
 def test_the_stages_that_change_process_state_keep_a_process_of_their_own():
-    """Training, initialisation (torch's global RNG), extraction and the figures that load
-    networks (torch.set_num_threads), the BoW verification (threadpool_limits), the generators
-    (fork, process pools) and the downloads run as scripts; everything else runs in-process."""
+    """Training and initialisation (torch's global RNG), the figures that load networks (pyplot,
+    torch.set_num_threads), the BoW verification (threadpool_limits), the generators (fork,
+    process pools) and the downloads run as scripts; everything else runs in-process. Feature
+    extraction runs in-process although it sets torch's thread count: every extraction job sets
+    the same one (its rule's threads), and no other in-process stage uses torch."""
     own = {n for n, (_, how, _) in rule_stages().items() if how != "run_stage"}
     assert own == {
         "download_dataset",
@@ -124,16 +126,17 @@ def test_the_stages_that_change_process_state_keep_a_process_of_their_own():
         "generate_webcams",
         "init_model",
         "train_model",
-        "extract_features",
         "network_figure",
         "heatmap_figure",
         "verify_bow",
     }
-    for name, (_, how, target) in rule_stages().items():
+    allowed = {"vprscale.deep.extract.extract_features": {"set_num_threads"}}
+    for _, how, target in rule_stages().values():
         if how == "run_stage":
             source = inspect.getsource(importlib.import_module(target.rpartition(".")[0]))
             for banned in ("pyplot", "set_num_threads", "threadpool_limits", "manual_seed"):
-                assert banned not in source, f"in-process stage {target}: module uses {banned}"
+                if banned not in allowed.get(target, ()):
+                    assert banned not in source, f"in-process stage {target}: module uses {banned}"
 
 
 def test_each_rule_conf_holds_what_its_stage_reads(plan):

@@ -50,7 +50,14 @@ rule openseqslam_preprocess:
     params:
         conf=stage_conf("openseqslam_preprocess"),
     run:
-        run_stage("vprscale.baselines.openseqslam.openseqslam_preprocess", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.openseqslam.openseqslam_preprocess",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule openseqslam_difference:
@@ -67,7 +74,14 @@ rule openseqslam_difference:
     params:
         conf=stage_conf("openseqslam_difference"),
     run:
-        run_stage("vprscale.baselines.openseqslam.openseqslam_difference", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.openseqslam.openseqslam_difference",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule match_seqslam:
@@ -83,7 +97,14 @@ rule match_seqslam:
     params:
         conf=stage_conf("match_seqslam"),
     run:
-        run_stage("vprscale.baselines.openseqslam.match_seqslam", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.openseqslam.match_seqslam",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule seqslam_preprocess:
@@ -99,7 +120,14 @@ rule seqslam_preprocess:
     params:
         conf=stage_conf("seqslam_preprocess"),
     run:
-        run_stage("vprscale.baselines.sad.seqslam_preprocess", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.sad.seqslam_preprocess",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule sad_difference:
@@ -116,7 +144,9 @@ rule sad_difference:
     params:
         conf=stage_conf("sad_difference"),
     run:
-        run_stage("vprscale.baselines.sad.sad_difference", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.sad.sad_difference", input, output, params, log, threads
+        )
 
 
 rule match_sad:
@@ -130,7 +160,9 @@ rule match_sad:
     params:
         conf=stage_conf("match_sad"),
     run:
-        run_stage("vprscale.baselines.sad.match_sad", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.sad.match_sad", input, output, params, log, threads
+        )
 
 
 rule match_seqslam_improved:
@@ -146,7 +178,14 @@ rule match_seqslam_improved:
     params:
         conf=stage_conf("match_seqslam_improved"),
     run:
-        run_stage("vprscale.baselines.seqslam.match_seqslam_improved", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.seqslam.match_seqslam_improved",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule sift_features:
@@ -162,7 +201,14 @@ rule sift_features:
     params:
         conf=stage_conf("sift_features"),
     run:
-        run_stage("vprscale.baselines.bow.sift.sift_features", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.bow.sift.sift_features",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule bow_vocabulary:
@@ -180,7 +226,14 @@ rule bow_vocabulary:
     params:
         conf=stage_conf("bow_vocabulary"),
     run:
-        run_stage("vprscale.baselines.bow.vocabulary.bow_vocabulary", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.bow.vocabulary.bow_vocabulary",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule bow_encode:
@@ -194,7 +247,14 @@ rule bow_encode:
     params:
         conf=stage_conf("bow_encode"),
     run:
-        run_stage("vprscale.baselines.bow.tfidf.bow_encode", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.bow.tfidf.bow_encode",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule match_bow:
@@ -208,7 +268,14 @@ rule match_bow:
     params:
         conf=stage_conf("match_bow"),
     run:
-        run_stage("vprscale.baselines.bow.tfidf.match_bow", input, output, params, log, threads)
+        run_stage(
+            "vprscale.baselines.bow.tfidf.match_bow",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule verify_bow:

@@ -85,7 +85,14 @@ rule index_traverse:
     params:
         conf=stage_conf("index_traverse"),
     run:
-        run_stage("vprscale.datasets.stages.index_traverse", input, output, params, log, threads)
+        run_stage(
+            "vprscale.datasets.stages.index_traverse",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 # Ground truth of a pair over the frames of its two indexes: alignment and counts checked, the
@@ -100,4 +107,6 @@ rule ground_truth:
     params:
         conf=stage_conf("ground_truth"),
     run:
-        run_stage("vprscale.datasets.stages.ground_truth", input, output, params, log, threads)
+        run_stage(
+            "vprscale.datasets.stages.ground_truth", input, output, params, log, threads
+        )

@@ -83,7 +83,9 @@ rule subset_store:
     params:
         conf=stage_conf("subset_store"),
     run:
-        run_stage("vprscale.deep.scaling.subset_store", input, output, params, log, threads)
+        run_stage(
+            "vprscale.deep.scaling.subset_store", input, output, params, log, threads
+        )
 
 
 # The scaling study's table and figure: held-out places and benchmark auc against the number
@@ -110,7 +112,9 @@ rule scaling_table:
     params:
         conf=stage_conf("scaling_table"),
     run:
-        run_stage("vprscale.deep.scaling.scaling_table", input, output, params, log, threads)
+        run_stage(
+            "vprscale.deep.scaling.scaling_table", input, output, params, log, threads
+        )
 
 
 # FractalDB-style classes of iterated-function-system fractals, written as a curated store.
@@ -197,5 +201,12 @@ rule extract_features:
     threads: 2
     params:
         conf=stage_conf("extract_features"),
-    script:
-        "../scripts/extract_features.py"
+    run:
+        run_stage(
+            "vprscale.deep.extract.extract_features",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )

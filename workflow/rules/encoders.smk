@@ -50,7 +50,14 @@ for name, spec in PLAN.encoders.items():
             params:
                 conf=stage_conf("fit_encoder", encoder=name),
             run:
-                run_stage("vprscale.encoders.encode.fit_encoder", input, output, params, log, threads)
+                run_stage(
+                    "vprscale.encoders.encode.fit_encoder",
+                    input,
+                    output,
+                    params,
+                    log,
+                    threads,
+                )
 
     rule:
         name:
@@ -67,4 +74,6 @@ for name, spec in PLAN.encoders.items():
         params:
             conf=stage_conf("encode", encoder=name),
         run:
-            run_stage("vprscale.encoders.encode.encode", input, output, params, log, threads)
+            run_stage(
+                "vprscale.encoders.encode.encode", input, output, params, log, threads
+            )

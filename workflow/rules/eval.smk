@@ -35,7 +35,9 @@ rule evaluate:
     params:
         conf=stage_conf("evaluate"),
     run:
-        run_stage("vprscale.eval.evaluate.evaluate", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.evaluate.evaluate", input, output, params, log, threads
+        )
 
 
 # cnn matches: the same evaluation, one job per (pair, model) over its rows (layer x encoder),
@@ -63,7 +65,14 @@ for group, (rows, models) in PLAN.cnn_groups().items():
         params:
             conf=stage_conf("evaluate_cnn"),
         run:
-            run_stage("vprscale.eval.evaluate.evaluate_cnn", input, output, params, log, threads)
+            run_stage(
+                "vprscale.eval.evaluate.evaluate_cnn",
+                input,
+                output,
+                params,
+                log,
+                threads,
+            )
 
 
 # sequence-matched cnn rows (method cnn+seq): one evaluation per match file.
@@ -78,7 +87,14 @@ rule evaluate_sequence:
     params:
         conf=stage_conf("evaluate_sequence"),
     run:
-        run_stage("vprscale.eval.evaluate.evaluate_sequence", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.evaluate.evaluate_sequence",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule dataset_table:
@@ -111,7 +127,9 @@ rule dataset_table:
     params:
         conf=stage_conf("dataset_table"),
     run:
-        run_stage("vprscale.eval.tables.dataset_table", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.tables.dataset_table", input, output, params, log, threads
+        )
 
 
 rule auc_table:
@@ -158,7 +176,9 @@ rule encoder_table:
     params:
         conf=stage_conf("encoder_table"),
     run:
-        run_stage("vprscale.eval.tables.encoder_table", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.tables.encoder_table", input, output, params, log, threads
+        )
 
 
 rule pr_figure:
@@ -181,7 +201,9 @@ rule pr_figure:
     params:
         conf=stage_conf("pr_figure"),
     run:
-        run_stage("vprscale.eval.figures.pr_figure", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.figures.pr_figure", input, output, params, log, threads
+        )
 
 
 rule layer_figure:
@@ -201,7 +223,9 @@ rule layer_figure:
     params:
         conf=stage_conf("layer_figure"),
     run:
-        run_stage("vprscale.eval.layers.layer_figure", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.layers.layer_figure", input, output, params, log, threads
+        )
 
 
 rule pivot_table:
@@ -227,7 +251,9 @@ rule pivot_table:
     params:
         conf=stage_conf("pivot_table"),
     run:
-        run_stage("vprscale.eval.pivot.pivot_table", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.pivot.pivot_table", input, output, params, log, threads
+        )
 
 
 rule summary:
@@ -276,7 +302,14 @@ rule similarity_figure:
     params:
         conf=stage_conf("similarity_figure"),
     run:
-        run_stage("vprscale.eval.similarity.similarity_figure", input, output, params, log, threads)
+        run_stage(
+            "vprscale.eval.similarity.similarity_figure",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule network_figure:

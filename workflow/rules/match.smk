@@ -38,7 +38,9 @@ for group, (rows, models) in PLAN.cnn_groups().items():
         params:
             conf=stage_conf("match_cnn"),
         run:
-            run_stage("vprscale.match.cnn.match_cnn", input, output, params, log, threads)
+            run_stage(
+                "vprscale.match.cnn.match_cnn", input, output, params, log, threads
+            )
 
 
 rule match_sequence:
@@ -52,4 +54,11 @@ rule match_sequence:
     params:
         conf=stage_conf("match_sequence"),
     run:
-        run_stage("vprscale.match.sequence.match_sequence", input, output, params, log, threads)
+        run_stage(
+            "vprscale.match.sequence.match_sequence",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )

@@ -21,13 +21,12 @@ from __future__ import annotations
 
 import json
 import time
-from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
 from vprscale.datasets.index import load_index
 from vprscale.io import atomic_path, read_image
-from vprscale.log import logger
+from vprscale.log import job_threads, logger
 
 
 def mean_for(meta: dict, resize: int):
@@ -67,6 +66,8 @@ def extract_features(
     from vprscale.deep.models import load_model
     from vprscale.deep.nets.preprocess import preprocess_batch, resize_for
 
+    # process-wide, but every extraction runs in-process with its rule's threads (the same
+    # count for all of them), so no job beside it sees another value
     torch.set_num_threads(max(1, threads))
     model_name, label, layers = conf["model"], conf["weights"], list(conf["layers"])
     model, meta = load_model(inputs["model"])
@@ -99,7 +100,7 @@ def extract_features(
     with (
         atomic_path(output) as tmp,
         h5py.File(tmp, "w") as h5,
-        ThreadPoolExecutor(max(1, threads)) as pool,
+        job_threads(threads) as pool,
     ):
         datasets = {}
         for start in range(0, len(paths), batch_size):
