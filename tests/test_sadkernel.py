@@ -1,0 +1,244 @@
+"""The compiled uint8 SAD kernel: exact integers against numpy, on every code path.
+
+Paths: the 4-reference micro-kernel and the 1-reference one for the last ``R % 4`` references of
+a tile, padded pixel tails, several tiles, 32-bit spans summed into int64, threads, and the
+instruction sets this machine can run (AVX2 and the SSE2 baseline, compiled in subprocesses;
+AVX-512 where the CPU has it).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+import sys
+import threading
+from pathlib import Path
+
+import numba
+import numpy as np
+import pytest
+
+from vprscale.baselines import sadkernel as sk
+
+SRC = Path(sk.__file__).resolve().parents[2]
+
+
+def reference_sad(q: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """numpy int64 SADs, one pair at a time (bounded memory for long rows)."""
+    out = np.empty((q.shape[0], r.shape[0]), dtype=np.int64)
+    for i in range(q.shape[0]):
+        for j in range(r.shape[0]):
+            out[i, j] = np.abs(q[i].astype(np.int16) - r[j].astype(np.int16)).sum(dtype=np.int64)
+    return out
+
+
+def random_rows(rng, n_rows: int, n: int) -> np.ndarray:
+    x = rng.integers(0, 256, (n_rows, n), dtype=np.uint8)
+    x[:, ::5] = 255  # the extremes, often
+    x[:, 1::7] = 0
+    return x
+
+
+def test_hand_checked():
+    q = np.array([[0, 10, 255], [1, 1, 1]], dtype=np.uint8)
+    r = np.array([[0, 0, 0], [255, 255, 255], [0, 10, 255]], dtype=np.uint8)
+    sad = sk.sad_matrix(q, r)
+    assert sad.dtype == np.int32 and sad.shape == (2, 3)
+    np.testing.assert_array_equal(sad, [[265, 500, 0], [3, 762, 264]])
+    np.testing.assert_array_equal(sk.sad_matrix(r, q), sad.T)
+
+
+@pytest.mark.parametrize("n", [1, 7, 31, 32, 33, 2048, 2049])
+@pytest.mark.parametrize(("n_q", "n_r"), [(1, 1), (1, 9), (5, 1), (3, 4), (70, 131)])
+def test_random_matches_numpy(n_q, n_r, n):
+    rng = np.random.default_rng(n_q * 1000 + n_r * 10 + n)
+    q, r = random_rows(rng, n_q, n), random_rows(rng, n_r, n)
+    r[-1] = q[0]  # an exact match
+    sad = sk.sad_matrix(q, r, threads=2)
+    assert sad.dtype == np.int32
+    np.testing.assert_array_equal(sad, reference_sad(q, r))
+    assert sad[0, -1] == 0
+
+
+def test_extremes_and_long_rows_int32():
+    n = 70_000  # beyond 65793 pixels: SADs beyond 2**24, still int32
+    q = np.zeros((2, n), dtype=np.uint8)
+    q[1] = 255
+    rng = np.random.default_rng(1)
+    r = np.concatenate([q, random_rows(rng, 5, n)])
+    sad = sk.sad_matrix(q, r)
+    assert sad.dtype == np.int32
+    assert sad[0, 1] == sad[1, 0] == 255 * n
+    np.testing.assert_array_equal(sad, reference_sad(q, r))
+
+
+def test_int64_beyond_int32():
+    n = sk._INT32_MAX_PIXELS + 1  # 255 * n > 2**31 - 1; two 32-bit spans
+    assert n > sk.SPAN
+    q = np.zeros((2, n), dtype=np.uint8)
+    q[1, ::3] = 255
+    r = np.full((5, n), 255, dtype=np.uint8)  # 5: the one-reference path sums spans too
+    r[1] = 0
+    r[2, ::2] = 7
+    sad = sk.sad_matrix(q, r, threads=2)
+    assert sad.dtype == np.int64
+    assert sad[0, 0] == 255 * n > np.iinfo(np.int32).max
+    np.testing.assert_array_equal(sad, reference_sad(q, r))
+
+
+def test_threads_give_identical_results():
+    rng = np.random.default_rng(2)
+    q, r = random_rows(rng, 150, 2048), random_rows(rng, 300, 2048)
+    one = sk.sad_matrix(q, r, threads=1)
+    np.testing.assert_array_equal(sk.sad_matrix(q, r, threads=2), one)
+    np.testing.assert_array_equal(sk.sad_matrix(q, r, threads=64), one)  # clamped
+    np.testing.assert_array_equal(one[:7], reference_sad(q[:7], r))
+
+
+def test_thread_count_is_per_calling_thread():
+    main_before = numba.get_num_threads()
+    rng = np.random.default_rng(3)
+    q, r = random_rows(rng, 130, 256), random_rows(rng, 260, 256)
+    expected = reference_sad(q[:3], r)
+    seen = {}
+
+    def worker():
+        numba.set_num_threads(1)
+        seen["set"] = numba.get_num_threads()
+        res = sk.sad_matrix(q, r, threads=2)
+        seen["after"] = numba.get_num_threads()  # the call restores the caller's count
+        seen["ok"] = bool((res[:3] == expected).all())
+
+    t = threading.Thread(target=worker)
+    t.start()
+    t.join()
+    assert seen == {"set": 1, "after": 1, "ok": True}
+    assert numba.get_num_threads() == main_before  # set_num_threads in the thread: no effect
+    sk.sad_matrix(q, r, threads=1)
+    assert numba.get_num_threads() == main_before
+
+
+def test_concurrent_calls_from_threads():
+    rng = np.random.default_rng(4)
+    pairs = [(random_rows(rng, 90, 600), random_rows(rng, 140, 600)) for _ in range(4)]
+    results = [None] * len(pairs)
+
+    def run(k):
+        results[k] = sk.sad_matrix(*pairs[k], threads=2)
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in range(len(pairs))]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    for (q, r), res in zip(pairs, results, strict=True):
+        np.testing.assert_array_equal(res[:5], reference_sad(q[:5], r))
+        np.testing.assert_array_equal(res[:, -3:], reference_sad(q, r[-3:]))
+
+
+def test_layouts_empty_and_errors():
+    rng = np.random.default_rng(5)
+    q = rng.integers(0, 256, (6, 80), dtype=np.uint8)
+    r = rng.integers(0, 256, (80, 9), dtype=np.uint8).T  # Fortran-ordered rows
+    np.testing.assert_array_equal(
+        sk.sad_matrix(q[:, ::2], r[:, ::2]), reference_sad(q[:, ::2], r[:, ::2])
+    )
+    assert sk.sad_matrix(q[:0], r).shape == (0, 9)
+    empty = sk.sad_matrix(q[:, :0], r[:, :0])
+    assert empty.shape == (6, 9) and not empty.any()
+    with pytest.raises(ValueError, match="uint8"):
+        sk.sad_matrix(q.astype(np.int16), r)
+    with pytest.raises(ValueError, match="uint8"):
+        sk.sad_matrix(q[0], r)
+    with pytest.raises(ValueError, match="differ"):
+        sk.sad_matrix(q[:, :10], r)
+    for bad in (0, -1, True, 1.5):
+        with pytest.raises(ValueError, match="threads"):
+            sk.sad_matrix(q, r, threads=bad)
+
+
+def test_pad_rows():
+    x = np.arange(2 * 64, dtype=np.uint8).reshape(2, 64)
+    assert sk.pad_rows(x) is x
+    y = sk.pad_rows(x[:, :33])
+    assert y.shape == (2, 64) and y.flags.c_contiguous
+    np.testing.assert_array_equal(y[:, :33], x[:, :33])
+    assert not y[:, 33:].any()
+
+
+# ------------------------------------------------------------------ instruction sets, cache
+
+_CHILD = r"""
+import json, re, sys
+import numpy as np
+from vprscale.baselines import sadkernel as sk
+q, r = np.load(sys.argv[1]), np.load(sys.argv[2])
+np.save(sys.argv[3], sk.sad_matrix(q, r, threads=2))
+asm = sk._sad_tiles.inspect_asm(sk._sad_tiles.signatures[0])
+import numba, llvmlite.binding as ll
+print(json.dumps({
+    "cpu": numba.config.CPU_NAME or ll.get_host_cpu_name(),
+    "vpsadbw": len(re.findall(r"\bvpsadbw\b", asm)),
+    "psadbw": len(re.findall(r"\tpsadbw\b", asm)),
+    "ymm": len(re.findall(r"%ymm", asm)),
+    "zmm": len(re.findall(r"%zmm", asm)),
+    "cache": type(sk._sad_tiles._cache).__name__,
+}))
+"""
+
+
+def _host_features() -> set[str]:
+    import llvmlite.binding as ll
+
+    return {f[1:] for f in ll.get_host_cpu_features().flatten().split(",") if f.startswith("+")}
+
+
+def _run_child(tmp_path: Path, env_extra: dict) -> tuple[dict, np.ndarray]:
+    rng = np.random.default_rng(6)
+    q, r = random_rows(rng, 67, 2049), random_rows(rng, 133, 2049)
+    for name, x in (("q", q), ("r", r)):
+        np.save(tmp_path / f"{name}.npy", x)
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(SRC), env.get("PYTHONPATH", "")])
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba_cache")  # a fresh compile, inspectable
+    env.update(env_extra)
+    args = [str(tmp_path / f) for f in ("q.npy", "r.npy", "sad.npy")]
+    proc = subprocess.run(
+        [sys.executable, "-c", _CHILD, *args],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    info = json.loads(proc.stdout.strip().splitlines()[-1])
+    sad = np.load(tmp_path / "sad.npy")
+    np.testing.assert_array_equal(sad, reference_sad(q, r))
+    return info, sad
+
+
+@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="x86 only")
+@pytest.mark.parametrize("cpu", ["haswell", "generic", "skylake-avx512"])
+def test_instruction_sets_give_identical_integers(cpu, tmp_path):
+    """AVX2 (``haswell``) and the x86-64 baseline (``generic``: SSE2) kernels, each compiled in
+    a subprocess, give numpy's integers; so does AVX-512 where the CPU has it (not here)."""
+    features = _host_features()
+    needed = {"haswell": {"avx2"}, "generic": set(), "skylake-avx512": {"avx512bw", "avx512f"}}
+    if not needed[cpu] <= features:
+        pytest.skip(f"this CPU lacks {sorted(needed[cpu] - features)} for NUMBA_CPU_NAME={cpu}")
+    info, _ = _run_child(tmp_path, {"NUMBA_CPU_NAME": cpu})
+    assert info["cpu"] == cpu
+    if cpu == "generic":  # SSE2: psadbw on xmm, no VEX encoding, no ymm
+        assert info["psadbw"] >= 2 and info["vpsadbw"] == 0 and info["ymm"] == 0
+    else:
+        assert info["vpsadbw"] >= 2 and info["psadbw"] == 0 and info["ymm"] > 0
+
+
+def test_no_writable_cache_still_works(tmp_path):
+    """Where numba finds no cache directory (a read-only install without a user cache) it raises
+    at decoration; the kernel compiles uncached instead. Simulated with the one locator that
+    declines every file outside IPython."""
+    info, _ = _run_child(tmp_path, {"NUMBA_CACHE_LOCATOR_CLASSES": "IPythonCacheLocator"})
+    assert info["cache"] == "NullCache"
