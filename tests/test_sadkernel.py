@@ -242,3 +242,43 @@ def test_no_writable_cache_still_works(tmp_path):
     declines every file outside IPython."""
     info, _ = _run_child(tmp_path, {"NUMBA_CACHE_LOCATOR_CLASSES": "IPythonCacheLocator"})
     assert info["cache"] == "NullCache"
+
+
+# ------------------------------------------------------------------ OpenSeqSLAM's difference matrix
+
+
+@pytest.mark.parametrize(("n_q", "n_r", "n", "chunk"), [(37, 29, 2048, 8), (5, 6, 70_000, 2)])
+def test_difference_matrix_bit_identical_to_faiss_path(n_q, n_r, n, chunk):
+    """The kernel's integers, cast and divided, are the former faiss path's floats bit for bit
+    (below and beyond 65793 pixels, where that path summed float64 spans)."""
+    from vprscale.baselines import openseqslam as oss
+
+    rng = np.random.default_rng(n)
+    q, r = random_rows(rng, n_q, n), random_rows(rng, n_r, n)
+    D = oss.difference_matrix_exact(q, r, chunk_size=chunk, threads=2)
+    old = oss._difference_matrix_faiss(q, r, chunk_size=chunk)
+    assert D.dtype == old.dtype == np.float32
+    np.testing.assert_array_equal(D.view(np.uint32), old.view(np.uint32))
+    np.testing.assert_array_equal(oss.difference_matrix_exact(q, r, chunk_size=1000), D)
+
+
+def test_difference_stages_pass_threads(tmp_path):
+    from vprscale.baselines import openseqslam as oss
+    from vprscale.baselines import sad
+
+    rng = np.random.default_rng(7)
+    q, r = random_rows(rng, 9, 64), random_rows(rng, 11, 64)
+    np.save(tmp_path / "q.npy", q.reshape(9, 4, 16))
+    np.save(tmp_path / "r.npy", r.reshape(11, 4, 16))
+    inputs = {"query": str(tmp_path / "q.npy"), "reference": str(tmp_path / "r.npy")}
+    D = oss.openseqslam_difference({"chunk_size": 4}, inputs, str(tmp_path / "D.npy"), threads=2)
+    np.testing.assert_array_equal(np.load(tmp_path / "D.npy"), D)
+    np.testing.assert_array_equal(D, reference_sad(q, r).astype(np.float32) / np.float32(11))
+    calls = []
+
+    def without_threads(query, reference, chunk_size):  # write_difference passes no threads
+        calls.append(chunk_size)
+        return np.zeros((len(query), len(reference)), dtype=np.float32)
+
+    sad.write_difference(without_threads, {"chunk_size": 3}, inputs, tmp_path / "Z.npy", "z", 2)
+    assert calls == [3]

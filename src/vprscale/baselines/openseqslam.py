@@ -23,8 +23,8 @@ What the MATLAB code does, step by step (``params`` are the defaults):
 2. ``doDifferenceMatrix``: ``D(i, :) = sum(abs(d)) / n`` in single precision, where ``n`` is the
    number of **database** images (not the number of pixels, as the code's ``n`` reads). The sum
    of at most 65793 absolute differences of integers is exact in single precision, so ``D`` is
-   ``float32(SAD) / float32(n_references)``, correctly rounded; it is computed here with faiss's
-   float32 L1 kernel on the integer-valued images, which is exact for the same reason.
+   ``float32(SAD) / float32(n_references)``, correctly rounded; the integer SADs are computed
+   here by a compiled uint8 kernel (:mod:`vprscale.baselines.sadkernel`).
 3. ``doContrastEnhancement``: for every database index ``i`` the window ``max(1, i - R/2) ..
    min(n, i + R/2)`` along the database axis, ``DD = (D - mean(v)) ./ std(v)`` in single
    precision, then ``DD - min(min(DD))`` (NaN ignored by ``min``). ``std`` of a window of equal
@@ -238,22 +238,26 @@ def _as_uint8_rows(x: np.ndarray, name: str) -> np.ndarray:
 
 
 def difference_matrix_exact(
-    query_u8: np.ndarray, reference_u8: np.ndarray, chunk_size: int = 1024
+    query_u8: np.ndarray, reference_u8: np.ndarray, chunk_size: int = 1024, threads: int = 1
 ) -> np.ndarray:
     """OpenSeqSLAM's difference matrix: ``sum |query - reference| / n_references``, float32.
 
     Args:
         query_u8: ``(Q, h, w)`` (or ``(Q, n)``) uint8 preprocessed query frames.
         reference_u8: ``(R, h, w)`` uint8 preprocessed reference (database) frames.
-        chunk_size: query rows per block.
+        chunk_size: query rows per call of the SAD kernel: it bounds the integer matrix held at
+            once to ``chunk_size x R`` (the results do not depend on it).
+        threads: threads of the SAD kernel.
 
     Returns:
         ``(Q, R)`` float32 ``float32(SAD[q, r]) / float32(R)`` (lower = better); the division by
-        the number of *reference frames* is OpenSeqSLAM's (module docstring, 2.). The integer SADs
-        come from faiss's float32 L1 kernel, exact because every partial sum is an integer below
-        ``2**24``; images of more than 65793 pixels are summed in pixel blocks in float64.
+        the number of *reference frames* is OpenSeqSLAM's (module docstring, 2.). The SADs are
+        exact integers (:func:`vprscale.baselines.sadkernel.sad_matrix`); below 65793 pixels
+        they are below ``2**24`` and so exact in float32, as MATLAB's single-precision sum is.
+        Larger images: the integer goes to float32 through float64, as the float64 sum of
+        exact float32 partial sums that this function used to compute did.
     """
-    import faiss
+    from vprscale.baselines.sadkernel import pad_rows, sad_matrix
 
     q = _as_uint8_rows(query_u8, "query")
     r = _as_uint8_rows(reference_u8, "reference")
@@ -262,24 +266,40 @@ def difference_matrix_exact(
     if chunk_size < 1:
         raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
     n_q, n_r, n_px = q.shape[0], r.shape[0], q.shape[1]
+    q, r = pad_rows(q), pad_rows(r)  # once, not per chunk (zero columns add nothing)
+    out = np.empty((n_q, n_r), dtype=np.float32)
+    for start in range(0, n_q, chunk_size):
+        sad = sad_matrix(q[start : start + chunk_size], r, threads=threads)
+        if n_px > _MAX_EXACT_PIXELS:
+            sad = sad.astype(np.float64)
+        out[start : start + chunk_size] = sad  # to float32, rounded to nearest
+    out /= np.float32(n_r)
+    return out
+
+
+def _difference_matrix_faiss(
+    query_u8: np.ndarray, reference_u8: np.ndarray, chunk_size: int = 1024
+) -> np.ndarray:
+    """:func:`difference_matrix_exact` as it was computed before the SAD kernel, for the bench and
+    the tests that compare the two: faiss's float32 L1 kernel on the integer-valued images (exact:
+    every partial sum is an integer below ``2**24``), images of more than 65793 pixels summed in
+    pixel spans in float64. Threads: faiss's OpenMP setting."""
+    import faiss
+
+    q = _as_uint8_rows(query_u8, "query")
+    r = _as_uint8_rows(reference_u8, "reference")
+    n_q, n_r, n_px = q.shape[0], r.shape[0], q.shape[1]
     cuts = list(range(0, n_px, _MAX_EXACT_PIXELS)) + [n_px]
     spans = list(zip(cuts[:-1], cuts[1:], strict=True))
     refs = [np.ascontiguousarray(r[:, a:b], dtype=np.float32) for a, b in spans]
     out = np.empty((n_q, n_r), dtype=np.float32)
     for start in range(0, n_q, chunk_size):
         block = q[start : start + chunk_size]
-        if len(spans) == 1:
-            sad = faiss.pairwise_distances(
-                np.ascontiguousarray(block, dtype=np.float32), refs[0], metric=faiss.METRIC_L1
+        sad = np.zeros((block.shape[0], n_r), dtype=np.float64 if len(spans) > 1 else np.float32)
+        for (a, b), ref in zip(spans, refs, strict=True):
+            sad += faiss.pairwise_distances(
+                np.ascontiguousarray(block[:, a:b], dtype=np.float32), ref, metric=faiss.METRIC_L1
             )
-        else:
-            sad = np.zeros((block.shape[0], n_r), dtype=np.float64)
-            for (a, b), ref in zip(spans, refs, strict=True):
-                sad += faiss.pairwise_distances(
-                    np.ascontiguousarray(block[:, a:b], dtype=np.float32),
-                    ref,
-                    metric=faiss.METRIC_L1,
-                )
         out[start : start + chunk_size] = sad
     out /= np.float32(n_r)
     return out
@@ -524,11 +544,12 @@ def openseqslam_preprocess(conf: dict, inputs: dict, output: str, threads: int =
     return write_preprocessed(preprocess_traverse_exact, conf, inputs["index"], output, threads)
 
 
-def openseqslam_difference(conf: dict, inputs: dict, output: str) -> np.ndarray:
+def openseqslam_difference(conf: dict, inputs: dict, output: str, threads: int = 1) -> np.ndarray:
     """Rule ``openseqslam_difference``: OpenSeqSLAM's difference matrix ``(Q, R)``, integer SAD /
-    number of references. conf: ``chunk_size``; inputs: ``query``, ``reference``."""
+    number of references. conf: ``chunk_size``; inputs: ``query``, ``reference``; ``threads``
+    for the SAD kernel."""
     what = "OpenSeqSLAM difference matrix"
-    return write_difference(difference_matrix_exact, conf, inputs, output, what)
+    return write_difference(difference_matrix_exact, conf, inputs, output, what, threads)
 
 
 def match_seqslam(conf: dict, inputs: dict, output: str, threads: int = 1):

@@ -22,6 +22,7 @@ each given its own preprocessing or difference function.
 
 from __future__ import annotations
 
+import inspect
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -74,12 +75,19 @@ def warn_short(n_queries: int, conf: dict, what: str) -> None:
 
 
 def write_difference(
-    difference: Callable, conf: dict, inputs: dict, output: str | Path, what: str
+    difference: Callable,
+    conf: dict,
+    inputs: dict,
+    output: str | Path,
+    what: str,
+    threads: int = 1,
 ) -> np.ndarray:
-    """``difference(query, reference, chunk_size=...)`` of two preprocessed traverses, saved."""
+    """``difference(query, reference, chunk_size=...)`` of two preprocessed traverses, saved;
+    ``threads=threads`` is passed too where ``difference`` takes it."""
     query, reference = np.load(inputs["query"]), np.load(inputs["reference"])
+    kwargs = {"threads": threads} if "threads" in inspect.signature(difference).parameters else {}
     t0 = time.perf_counter()
-    D = difference(query, reference, chunk_size=conf["chunk_size"])
+    D = difference(query, reference, chunk_size=conf["chunk_size"], **kwargs)
     logger.info("%s %s in %.2f s", what, D.shape, time.perf_counter() - t0)
     save_npy(output, D)
     return D
