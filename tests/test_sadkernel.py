@@ -282,3 +282,35 @@ def test_difference_stages_pass_threads(tmp_path):
 
     sad.write_difference(without_threads, {"chunk_size": 3}, inputs, tmp_path / "Z.npy", "z", 2)
     assert calls == [3]
+
+
+def test_workqueue_layer_serialises_concurrent_calls(tmp_path):
+    """numba's workqueue layer aborts the process when two threads launch at once; the kernel's
+    launches under it are serialised, so concurrent callers still get their results."""
+    child = r"""
+import threading, numba, numpy as np
+from vprscale.baselines import sadkernel as sk
+rng = np.random.default_rng(0)
+pairs = [(rng.integers(0, 256, (70, 300), dtype=np.uint8),
+          rng.integers(0, 256, (150, 300), dtype=np.uint8)) for _ in range(4)]
+out = [None] * 4
+def run(k):
+    for _ in range(5):
+        out[k] = sk.sad_matrix(*pairs[k], threads=2)
+ts = [threading.Thread(target=run, args=(k,)) for k in range(4)]
+[t.start() for t in ts]
+[t.join() for t in ts]
+for (q, r), s in zip(pairs, out):
+    ref = np.abs(q.astype(np.int64)[:, None] - r[None]).sum(-1)
+    assert (s == ref).all()
+print(numba.threading_layer())
+"""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("NUMBA_")}
+    env["PYTHONPATH"] = os.pathsep.join([str(SRC), env.get("PYTHONPATH", "")])
+    env["NUMBA_THREADING_LAYER"] = "workqueue"
+    env["NUMBA_CACHE_DIR"] = str(tmp_path / "numba_cache")
+    proc = subprocess.run(
+        [sys.executable, "-c", child], env=env, capture_output=True, text=True, timeout=600
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert proc.stdout.split() == ["workqueue"]
