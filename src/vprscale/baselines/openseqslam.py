@@ -252,7 +252,7 @@ def difference_matrix_exact(
     Returns:
         ``(Q, R)`` float32 ``float32(SAD[q, r]) / float32(R)`` (lower = better); the division by
         the number of *reference frames* is OpenSeqSLAM's (module docstring, 2.). The SADs are
-        exact integers (:func:`vprscale.baselines.sadkernel.sad_matrix`); below 65793 pixels
+        exact integers (:func:`vprscale.baselines.sadkernel.sad_matrix`); up to 65793 pixels
         they are below ``2**24`` and so exact in float32, as MATLAB's single-precision sum is.
         Larger images: the integer goes to float32 through float64, as the float64 sum of
         exact float32 partial sums that this function used to compute did.
