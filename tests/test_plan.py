@@ -65,7 +65,7 @@ def _script_stage(path: Path) -> str:
     return f"{imports[stage]}.{stage}"
 
 
-RUN_STAGE = 'run_stage("([\\w.]+)", input, output, params, log, threads)'
+RUN_STAGE = r'run_stage\(\s*"([\w.]+)",\s*input,\s*output,\s*params,\s*log,\s*threads,?\s*\)'
 
 
 def rule_stages() -> dict[str, tuple[str, str, str]]:
