@@ -147,6 +147,34 @@ def clear_generated(out_dir: str | os.PathLike, folders: list[str], listed_key: 
             shutil.rmtree(target)
 
 
+# The HDF5 array caches (features, descriptors) are stored with lossless compression: deflate
+# ("gzip", built into every HDF5 library, unlike h5py's lzf) at level 1, without the shuffle
+# filter, in chunks of whole frames of at least H5_CHUNK_BYTES. A reader gets the same arrays bit
+# for bit; h5py decodes them. Measured on a default run's files (bench/bench_storage.py, 2 shared
+# cores): feature files keep 0.42-0.55 of their size (0.51 in all), multiscale descriptors
+# 0.41-0.45, crosslayer 0.80, holistic 0.91 (0.52 in all); a 40 MB feature file takes ~0.5 s
+# more to extract (6.9 -> 7.4 s) and ~0.3 s more to read whole, a multiscale encoding ~0.8 s
+# more (its reading and writing). Levels 4 and 6 save 1-4% more at 1.3-2x the write time
+# (reading is as fast); the shuffle filter makes these post-ReLU maps (about half exact zeros)
+# larger, not smaller (0.49-0.67); lzf keeps 0.48-0.61 (features) and 0.55-0.57 (multiscale) at
+# about gzip's read time. One frame or many per chunk changes nothing measurable; a frame is never
+# split, so a reader of frame ranges decodes only the chunks it reads.
+H5_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": False}
+H5_CHUNK_BYTES = 64 * 2**10
+
+
+def h5_array_options(shape: tuple[int, ...], dtype: Any) -> dict:
+    """``h5py`` ``create_dataset`` keywords for an ``(N, ...)`` array of N frames in an array
+    cache: :data:`H5_COMPRESSION` in chunks of whole frames, the fewest that make
+    :data:`H5_CHUNK_BYTES` (all N if fewer); none for an empty array (HDF5 chunks none)."""
+    shape = tuple(int(n) for n in shape)
+    if not shape or 0 in shape:
+        return {}
+    row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * np.dtype(dtype).itemsize
+    rows = max(1, min(shape[0], -(-H5_CHUNK_BYTES // row_bytes)))
+    return {"chunks": (rows, *shape[1:]), **H5_COMPRESSION}
+
+
 class DamagedFileError(OSError):
     """A results file that exists but cannot be read: damaged or incomplete."""
 

@@ -6,7 +6,9 @@ stages)::
     results/features/{dataset}/{traverse}/{model}.h5
         /{layer}     (N, C, H, W) for conv layers, (N, D) for fc layers, in frame order,
                      post-ReLU as Caffe's in-place ReLU leaves them (fc8: the logits);
-                     dtype cnn.feature_dtype (float32 default, float16 allowed)
+                     dtype cnn.feature_dtype (float32 default, float16 allowed); stored
+                     losslessly compressed (vprscale.io.H5_COMPRESSION: gzip level 1, chunks of
+                     whole frames), read back bit for bit
         attrs        model, network, weights (the tables' label), layers, input_size,
                      n_images, images (JSON list of the frames, relative to the dataset root),
                      index_fingerprint (of the traverse's index), dtype
@@ -26,7 +28,7 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 
 from vprscale.datasets.index import load_index
-from vprscale.io import atomic_path, read_image
+from vprscale.io import atomic_path, h5_array_options, read_image
 from vprscale.log import logger
 
 
@@ -116,8 +118,9 @@ def extract_features(
                 arr = feats[layer].float().contiguous().numpy().astype(dtype, copy=False)
                 if layer not in datasets:
                     shapes[layer] = arr.shape[1:]
+                    shape = (len(paths), *arr.shape[1:])
                     datasets[layer] = h5.create_dataset(
-                        layer, shape=(len(paths), *arr.shape[1:]), dtype=dtype
+                        layer, shape=shape, dtype=dtype, **h5_array_options(shape, dtype)
                     )
                 datasets[layer][start : start + len(chunk)] = arr
         h5.attrs.update(

@@ -23,7 +23,8 @@ Files (``results/README.md`` has the full layout)::
     results/descriptors/{dataset}/{traverse}/{model}/{encoder}.h5    descriptors (unfitted)
     results/descriptors/{dataset}/{traverse}/{model}/{encoder}/{reference}.h5   (fitted on it)
 
-A descriptor file has one ``(N, D)`` float32 dataset per layer label, in frame order, and the
+A descriptor file has one ``(N, D)`` float32 dataset per layer label, in frame order (stored
+losslessly compressed, :data:`vprscale.io.H5_COMPRESSION`, as the feature cache is), and the
 feature file's attributes (model, network, weights, images, index_fingerprint) plus ``encoder``,
 ``conf`` (JSON) and ``fitted_on``. Encoders stream over the activations ``cnn.encode_chunk``
 images at a time, so memory stays bounded for long traverses.
@@ -41,7 +42,7 @@ import numpy as np
 
 from vprscale.defaults import merge_defaults
 from vprscale.encoders import METRICS, Encoder, get_encoder, load_plugin, source_layers
-from vprscale.io import atomic_path, damaged, open_h5, save_npz
+from vprscale.io import atomic_path, damaged, h5_array_options, open_h5, save_npz
 from vprscale.log import logger
 
 SPEC_KEYS = ("type", "plugin", "models", "layers")
@@ -278,8 +279,12 @@ def encode(conf: dict, inputs: dict, output: str | Path) -> dict[str, tuple[int,
                         f"encoder {name!r} gave non-finite values on {label} of {features}"
                     )
                 if dataset is None:
+                    shape = (chunks.n_images, desc.shape[1])
                     dataset = out.create_dataset(
-                        label, shape=(chunks.n_images, desc.shape[1]), dtype=np.float32
+                        label,
+                        shape=shape,
+                        dtype=np.float32,
+                        **h5_array_options(shape, np.float32),
                     )
                 elif desc.shape[1] != dataset.shape[1]:
                     raise ValueError(
