@@ -10,7 +10,7 @@
 # the synthetic route benchmark, Gardens Point and Nordland 64x32 (from ../shared/data, see its
 # README). Kill it and rerun: every finished output is kept and training resumes from its last
 # checkpoint. Longer schedules are the same config with more iterations (train.iterations, the
-# models' train: entries), resumed from the last checkpoint.
+# models' train: entries), trained again from the start (a finished run keeps no checkpoint).
 #
 # Cost on a 2-core CPU (the budget: about 90 minutes): rendering ~16k images, curation, about
 # 6,000 SGD iterations of 25 at 127 px in all, then the evaluation. On a GPU, the paper's

@@ -178,6 +178,8 @@ def test_curation_report_and_training_outputs(deep_run):
     for model in ("frac_caffenet", "hybridnet"):
         for name in ("model.pt", "history.csv", "curves.png", "config.yaml"):
             assert (deep_run / "results/models" / model / name).is_file(), (model, name)
+        for name in ("checkpoint.pt", "best.pt"):  # removed once model.pt is written
+            assert not (deep_run / "results/models" / model / name).exists(), (model, name)
 
 
 def test_a_changed_training_setting_reruns_training_and_what_follows_only(deep_run):
@@ -223,13 +225,16 @@ def test_an_edited_webcam_image_retrains_across_separate_invocations(tmp_path):
     work = tmp_path / "work"
     write_config(work, config)
     snakemake(work, "--cores", "2", "train_all")
+    # the checkpoint is removed once model.pt is written; not an output, so nothing reruns
+    models = work / "results/models/amosnet"
+    assert (models / "model.pt").is_file() and not (models / "checkpoint.pt").exists()
     dry = snakemake(work, "-n", "--cores", "2", "train_all")
     assert "Nothing to be done" in dry.stdout + dry.stderr
     # issue 13.3 end to end: a forced retrain trains from the start, not from the final checkpoint
     snakemake(work, "--cores", "2", "train_all", "--forcerun", "train_model")
     log = (work / "results/logs/train_model/amosnet.log").read_text()
-    assert "is the final checkpoint of a finished run" in log and "resuming" not in log, log
-    assert (work / "results/models/amosnet/checkpoint.pt.stale").is_file()
+    assert "resuming" not in log and "removed checkpoint.pt" in log, log
+    assert not list(models.glob("checkpoint.pt*"))  # none left, none moved aside
     # issue 13.1: an edited image, curated in one invocation, retrains in the next
     kept = [r for r in read_table(work / "results/curated/cams/manifest.csv")]
     a = next(r for r in kept if r["split"] == "train")

@@ -362,7 +362,7 @@ class ScriptedPlaces:
         }
 
 
-def _select_run(store, out, iterations, select, script=None, conditions=()):
+def _select_run(store, out, iterations, select, script=None, conditions=(), **kwargs):
     st = read_store(store)
     tf = CaffeTransform(67, tuple(NETWORKS["amosnet"].mean), False, 76, "standardise")
     conf = T.merge_conf(
@@ -379,7 +379,7 @@ def _select_run(store, out, iterations, select, script=None, conditions=()):
     T.seed_everything(0)
     model = build_network("amosnet", num_classes=st.n_classes, input_size=67, init="kaiming")
     places = ScriptedPlaces(script) if script else None
-    summary = T.train(conf, model, st, out, tf, tf, places=places)
+    summary = T.train(conf, model, st, out, tf, tf, places=places, **kwargs)
     return summary, read_model_file(out / "model.pt")[0]
 
 
@@ -390,6 +390,14 @@ def test_select_places_keeps_the_best_held_out_pass_never_iteration_0(store, tmp
     summary, chosen = _select_run(store, tmp_path / "sel", 6, "places", script)
     assert summary["selected_iteration"] == 4
     assert summary["selected_score"] == pytest.approx(0.7)
+    # best.pt held those weights while training; model.pt holds them now, so it is removed
+    assert not (tmp_path / "sel" / "best.pt").exists()
+    assert not (tmp_path / "sel" / "checkpoint.pt").exists()
+    _, kept = _select_run(store, tmp_path / "kept", 6, "places", script, keep_checkpoint=True)
+    best = torch.load(tmp_path / "kept" / "best.pt", weights_only=True)
+    assert best["iteration"] == 4
+    assert all(torch.equal(best["state_dict"][k], kept[k]) for k in kept)
+    assert all(torch.equal(chosen[k], kept[k]) for k in kept)
     _, reference = _select_run(store, tmp_path / "four", 4, "last")  # the first 4 iterations
     _, last = _select_run(store, tmp_path / "six", 6, "last")
     assert all(torch.equal(chosen[k], reference[k]) for k in chosen)

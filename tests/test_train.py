@@ -329,11 +329,9 @@ def test_training_learns_and_writes_its_outputs(trained, store):
     assert meta["summary"]["val_top1"] == summary["val_top1"] == rows[-1]["val_top1"]
     for k, v in model.state_dict().items():
         assert torch.equal(final["state_dict"][k], v)
-    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
-    assert ckpt["iteration"] == 40 and ckpt["conf"] == T.merge_conf(FAST)
-    assert {"model", "optimizer", "scheduler", "rng", "epoch", "history"} <= set(ckpt)
+    # the checkpoint is crash recovery only: removed once model.pt is written
     assert sorted(p.name for p in out.iterdir()) == sorted(
-        ["checkpoint.pt", "config.yaml", "curves.png", "history.csv", "model.pt", "places.csv"]
+        ["config.yaml", "curves.png", "history.csv", "model.pt", "places.csv"]
     )
     # a finished run is not redone: its summary comes back and its weights are loaded
     again = TinyNet()
@@ -359,7 +357,12 @@ def test_lr_schedule_steps_over_iterations(store, tmp_path):
     T.logger.addHandler(handler)
     try:
         conf = {"iterations": 12, "val_every": 4, "lr_step": 5, "gamma": 0.5}
-        model, _ = run({**conf, "amp": True, "channels_last": True}, store, tmp_path / "o")
+        model, _ = run(
+            {**conf, "amp": True, "channels_last": True},
+            store,
+            tmp_path / "o",
+            keep_checkpoint=True,
+        )
     finally:
         T.logger.removeHandler(handler)
     assert any("amp is ignored on cpu" in w for w in warnings)
@@ -376,7 +379,16 @@ def test_lr_schedule_steps_over_iterations(store, tmp_path):
 
 def test_resume_refuses_changed_results_and_extends(store, tmp_path):
     out = tmp_path / "out"
-    run({"iterations": 8, "checkpoint_every": 4, "val_every": 4}, store, out)
+    first, _ = run(
+        {"iterations": 8, "checkpoint_every": 4, "val_every": 4}, store, out, keep_checkpoint=True
+    )
+    ckpt = torch.load(out / "checkpoint.pt", weights_only=True)
+    assert ckpt["iteration"] == 8 and ckpt["conf"] == T.merge_conf(
+        {**FAST, "iterations": 8, "checkpoint_every": 4, "val_every": 4}
+    )
+    assert {"model", "optimizer", "scheduler", "rng", "epoch", "history"} <= set(ckpt)
+    for a, b in zip(first.state_dict().values(), ckpt["model"].values(), strict=True):
+        assert torch.equal(a, b)
     (out / "model.pt").unlink()
     for changed in ({"lr": 0.1}, {"seed": 5}, {"momentum": 0.5, "weight_decay": 0.0}):
         conf = {"iterations": 8, "checkpoint_every": 4, "val_every": 4, **changed}
@@ -385,7 +397,9 @@ def test_resume_refuses_changed_results_and_extends(store, tmp_path):
     with pytest.raises(ValueError, match="beyond train.iterations 6"):
         run({"iterations": 6, "checkpoint_every": 4, "val_every": 4}, store, out)
     # extending a finished run to 16 iterations equals training 16 at once
-    extended, summary = run({"iterations": 16, "checkpoint_every": 4, "val_every": 4}, store, out)
+    extended, summary = run(
+        {"iterations": 16, "checkpoint_every": 4, "val_every": 4}, store, out, keep_checkpoint=True
+    )
     assert summary["resumed_from"] == 8
     straight, _ = run({"iterations": 16, "val_every": 4}, store, tmp_path / "straight")
     for a, b in zip(extended.state_dict().values(), straight.state_dict().values(), strict=True):
@@ -401,18 +415,21 @@ def test_pipeline_runs_move_a_checkpoint_of_other_settings_or_inputs_aside(store
     stale: moved aside and trained afresh, where a library run would refuse it."""
     out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
     stale = out / "checkpoint.pt.stale"
-    run(conf, store, out, inputs={"files": "a"})
+    keep = {"keep_checkpoint": True}  # a checkpoint to decide on (a finished run removes it)
+    run(conf, store, out, inputs={"files": "a"}, **keep)
     assert json.loads((out / "train_inputs.json").read_text()) == {"files": "a"}
     (out / "model.pt").unlink()
-    _, summary = run({**conf, "iterations": 12}, store, out, inputs={"files": "a"})
+    _, summary = run({**conf, "iterations": 12}, store, out, inputs={"files": "a"}, **keep)
     assert summary["resumed_from"] == 8 and not stale.exists()  # same inputs: resumed
     (out / "model.pt").unlink()
-    _, summary = run({**conf, "iterations": 12}, store, out, inputs={"files": "b"})
+    _, summary = run({**conf, "iterations": 12}, store, out, inputs={"files": "b"}, **keep)
     assert summary["resumed_from"] is None and stale.is_file()  # other inputs: afresh
     assert json.loads((out / "train_inputs.json").read_text()) == {"files": "b"}
     stale.unlink()
     (out / "model.pt").unlink()
-    _, summary = run({**conf, "iterations": 12, "lr": 0.1}, store, out, inputs={"files": "b"})
+    _, summary = run(
+        {**conf, "iterations": 12, "lr": 0.1}, store, out, inputs={"files": "b"}, **keep
+    )
     assert summary["resumed_from"] is None and stale.is_file()  # other settings: afresh
     assert T.read_history(out / "history.csv")[-1]["lr"] == 0.1
 
@@ -425,12 +442,13 @@ def test_a_forced_retrain_trains_afresh_and_other_code_is_not_resumed(store, tmp
 
     out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
     stale = out / "checkpoint.pt.stale"
-    first, _ = run(conf, store, out, inputs={"files": "a"})
+    keep = {"keep_checkpoint": True}  # the final checkpoint kept, as runs before removal did
+    first, _ = run(conf, store, out, inputs={"files": "a"}, **keep)
     assert (
         torch.load(out / "checkpoint.pt", weights_only=True)["code"] == checkpoint.training_code()
     )
     (out / "model.pt").unlink()
-    again, summary = run(conf, store, out, inputs={"files": "a"})
+    again, summary = run(conf, store, out, inputs={"files": "a"}, **keep)
     assert summary["resumed_from"] is None and stale.is_file()
     assert len(T.read_history(out / "history.csv")) == 2  # both epochs trained again
     for a, b in zip(first.state_dict().values(), again.state_dict().values(), strict=True):
@@ -438,22 +456,77 @@ def test_a_forced_retrain_trains_afresh_and_other_code_is_not_resumed(store, tmp
     # the library path too: no inputs
     stale.unlink()
     (out / "model.pt").unlink()
-    _, summary = run(conf, store, out)
+    _, summary = run(conf, store, out, **keep)
     assert summary["resumed_from"] is None and stale.is_file()
     # a checkpoint mid-run, written by other training code: moved aside, afresh
     stale.unlink()
     (out / "model.pt").unlink()
     longer = {**conf, "iterations": 12}
     monkeypatch.setattr(checkpoint, "training_code", lambda: "other code")
-    _, summary = run(longer, store, out)
+    _, summary = run(longer, store, out, **keep)
     assert summary["resumed_from"] is None and stale.is_file()
+
+
+def test_a_finished_run_removes_its_checkpoint_and_a_longer_run_trains_afresh(store, tmp_path):
+    """The checkpoint is crash recovery only: once model.pt is written it is removed, so a
+    finished folder holds one copy of the weights, not three. A finished run extended to more
+    iterations then trains from its initial weights (never from stale ones), to the weights of
+    a longer run from the start."""
+    out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
+    run(conf, store, out, inputs={"files": "a"})
+    assert not (out / "checkpoint.pt").exists() and not (out / "best.pt").exists()
+    assert (out / "model.pt").is_file()
+    assert not list(out.glob("*.stale")) and not list(out.glob(".*"))  # nothing moved aside
+    longer = {**conf, "iterations": 16}
+    extended, summary = run(longer, store, out, inputs={"files": "a"})
+    assert summary["resumed_from"] is None and summary["iterations"] == 16
+    assert [r["iteration"] for r in T.read_history(out / "history.csv")] == [4, 8, 12, 16]
+    straight, _ = run(longer, store, tmp_path / "straight")
+    for a, b in zip(extended.state_dict().values(), straight.state_dict().values(), strict=True):
+        assert torch.equal(a, b)
+    assert not (out / "checkpoint.pt").exists()
+
+
+def test_the_checkpoint_stays_until_model_pt_is_written(store, tmp_path, monkeypatch):
+    """A run that fails (or is killed) before model.pt is written keeps its checkpoint; a
+    finished run called again removes what a kill between model.pt and the removal left."""
+    from vprscale.deep.train import checkpoint
+    from vprscale.deep.train.outputs import RankLog
+
+    out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
+
+    def fail(*args, **kwargs):
+        raise OSError("disk full")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(T, "save_trained", fail)
+        with pytest.raises(OSError, match="disk full"):
+            run(conf, store, out)
+    assert (out / "checkpoint.pt").is_file() and not (out / "model.pt").exists()
+    assert torch.load(out / "checkpoint.pt", weights_only=True)["iteration"] == 8
+    with pytest.raises(RuntimeError, match="model.pt is not written"):
+        checkpoint.remove_scratch(out, RankLog(True))
+    assert (out / "checkpoint.pt").is_file()
+    # a run killed after writing model.pt, before removing the checkpoint and best.pt
+    (out / "checkpoint.pt").unlink()
+    _, summary = run(conf, store, out)
+    (out / "checkpoint.pt").write_bytes(b"left by a kill")
+    (out / "best.pt").write_bytes(b"left by a kill")
+    _, again = run(conf, store, out)
+    assert again["seconds"] == summary["seconds"]  # finished: not trained again
+    assert not (out / "checkpoint.pt").exists() and not (out / "best.pt").exists()
+    # keep_checkpoint: kept after training and on a finished run's second call
+    kept = tmp_path / "kept"
+    run(conf, store, kept, keep_checkpoint=True)
+    run(conf, store, kept, keep_checkpoint=True)
+    assert (kept / "checkpoint.pt").is_file()
 
 
 def test_an_unreadable_checkpoint_is_moved_aside_and_training_starts_afresh(store, tmp_path):
     """Issue 13.7: a truncated checkpoint.pt (neither an input nor an output) blocked training
     with a torch error naming no file. Now it is moved aside, never deleted, with a warning."""
     out, conf = tmp_path / "out", {"iterations": 8, "checkpoint_every": 4, "val_every": 4}
-    first, _ = run(conf, store, out)
+    first, _ = run(conf, store, out, keep_checkpoint=True)
     (out / "model.pt").unlink()
     good = (out / "checkpoint.pt").read_bytes()
     (out / "checkpoint.pt").write_bytes(good[: len(good) // 3])
@@ -558,6 +631,7 @@ def test_killed_run_resumes_to_the_uninterrupted_result(store, tmp_path):
     _finish(uninterrupted)
     resumed, resumed_meta = read_model_file(broken / "model.pt")
     assert resumed_meta["summary"]["resumed_from"] == stopped_at
+    assert not (broken / "checkpoint.pt").exists()  # the resumed run finished: removed
     a, b = weights(straight / "model.pt"), resumed
     for name in a:
         assert torch.equal(a[name], b[name]), name  # bit-identical on CPU, same threads
@@ -591,8 +665,8 @@ def test_ddp_world_size_2_equals_single_process(store, tmp_path):
     _finish(two, timeout=90)
     _finish(one)
     assert json.loads((audit / "rank1.json").read_text()) == []  # rank 1 wrote nothing
-    assert sorted(p.name for p in ddp.iterdir()) == sorted(
-        ["checkpoint.pt", "config.yaml", "curves.png", "history.csv", "model.pt", "places.csv"]
+    assert sorted(p.name for p in ddp.iterdir()) == sorted(  # rank 0 removed the checkpoint
+        ["config.yaml", "curves.png", "history.csv", "model.pt", "places.csv"]
     )
     final, final_meta = read_model_file(ddp / "model.pt")
     assert final_meta["summary"]["world_size"] == 2

@@ -154,8 +154,8 @@ rule init_model:
         "../scripts/init_model.py"
 
 
-# Checkpoints (results/models/{model}/checkpoint.pt) are not outputs: a killed job resumes from
-# the last one when rerun.
+# Checkpoints (results/models/{model}/checkpoint.pt) and best.pt are not outputs: a killed job
+# resumes from the last checkpoint when rerun; both are removed once model.pt is written.
 rule train_model:
     input:
         unpack(train_inputs),

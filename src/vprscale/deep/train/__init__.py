@@ -24,7 +24,10 @@ Laid out as torchvision's classification reference:
 Layout of ``out_dir`` (only rank 0 writes, every file atomically)::
 
     config.yaml     resolved conf, seed, git revision, torch version, world size, store summary
-    checkpoint.pt   everything a resumed run needs (below); every checkpoint_every iterations
+    checkpoint.pt   everything a resumed run needs (below); every checkpoint_every iterations,
+                    removed once model.pt is written (unless ``keep_checkpoint``)
+    best.pt         (``select: places``) the best validation pass's weights so far; removed
+                    with the checkpoint, since model.pt then holds them
     history.csv     one row per validation pass (HISTORY_COLUMNS, then with held-out places
                     their R@1 and AUC per condition at ``place_layer``)
     places.csv      the held-out places at iteration 0 and every validation pass, every layer
@@ -68,9 +71,11 @@ thread count, whatever ``num_workers``; the test kills a run with SIGKILL to che
 rank's RNG states are saved; resuming with another world size keeps the data order but not the
 dropout masks (a warning says so). Resuming refuses a checkpoint whose conf differs in a key of
 ``RESULT_KEYS`` (they change the weights or the history rows), or whose store differs, naming the
-keys; ``iterations`` may change (a finished run is extended from its last checkpoint, with the
-same weights as a longer run from the start), as may ``checkpoint_every``, ``channels_last`` and
-``deterministic`` (same maths, other float rounding at most).
+keys; ``iterations`` may change (a run trained with ``keep_checkpoint`` is extended from its final
+checkpoint, with the same weights as a longer run from the start; by default the final checkpoint
+is removed, and a longer run trains afresh from its initial weights, to the same weights), as may
+``checkpoint_every``, ``channels_last`` and ``deterministic`` (same maths, other float rounding at
+most).
 
 *Multi-GPU (DDP).* Switched on by ``WORLD_SIZE`` > 1 in the environment (torchrun sets ``RANK``,
 ``WORLD_SIZE``, ``LOCAL_RANK``); NCCL on CUDA, gloo on CPU. ``batch_size`` is the **global**
@@ -118,6 +123,7 @@ from vprscale.deep.train.checkpoint import (
     MODEL_FORMAT,
     MidEpochCheckpoints,
     TrainState,
+    remove_scratch,
     resolve_resume,
     restore_rng,
     save_checkpoint,
@@ -202,6 +208,7 @@ def train(
     meta: Mapping[str, Any] | None = None,
     inputs: Mapping[str, Any] | None = None,
     places: Any = None,
+    keep_checkpoint: bool = False,
 ) -> dict:
     """Train ``model`` (a place classifier with one output per store class) on a curated store.
 
@@ -214,7 +221,10 @@ def train(
     meta; ``inputs`` (what the run starts from) makes a checkpoint of other inputs stale.
     ``places``: a :class:`~vprscale.deep.train.places.PlaceValidation` of held-out places,
     measured at iteration 0 (the initial weights) and at every validation pass (history.csv's
-    place columns at ``place_layer``, every layer in places.csv).
+    place columns at ``place_layer``, every layer in places.csv). ``keep_checkpoint``: keep
+    ``checkpoint.pt`` (and ``best.pt``) once ``model.pt`` is written; by default both are
+    removed then (:func:`~vprscale.deep.train.checkpoint.remove_scratch`), and also when a
+    finished run is called again (a run killed between writing model.pt and removing them).
 
     What is resumed is :func:`~vprscale.deep.train.checkpoint.resolve_resume`'s decision: with
     ``resume`` (default) a finished ``model.pt`` of this conf means training is done (its summary
@@ -232,9 +242,10 @@ def train(
         if start.finished is not None:
             state_dict, finished = start.finished
             unwrap(model).load_state_dict(state_dict)
-            RankLog(env.is_main).info(
-                "%s exists: training finished, nothing to do", out / "model.pt"
-            )
+            log = RankLog(env.is_main)
+            log.info("%s exists: training finished, nothing to do", out / "model.pt")
+            if env.is_main and not keep_checkpoint:
+                remove_scratch(out, log)
             return finished["summary"]
         state = _setup(conf, model, store, out, env, start.checkpoint)
         state.place_val = places
@@ -262,6 +273,8 @@ def train(
             _write_history(state)
             _load_selected(state)
             save_trained(state, summary, meta)
+            if not keep_checkpoint:  # model.pt written, every other output before it
+                remove_scratch(out, state.log)
             state.log.info(
                 "trained %d iterations: val top-1 %.3f, %s holds the weights of iteration %d "
                 "(train.select %s)",
@@ -285,11 +298,13 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
     config's ``train:`` with the model's ``models.<m>.train:`` over it, merged by
     :func:`merge_conf`). ``inputs``: ``store`` (the store's ``store.json``), and ``init`` or
     ``caffemodel`` as for :func:`vprscale.deep.models.init_model`. ``output``: ``model``,
-    ``history`` and ``curves`` (all in ``results/models/<m>/``, beside ``config.yaml`` and
-    ``checkpoint.pt``). ``threads``: torch threads; ``threads - 1`` data-loader workers.
+    ``history`` and ``curves`` (all in ``results/models/<m>/``, beside ``config.yaml`` and,
+    while training, ``checkpoint.pt``). ``threads``: torch threads; ``threads - 1`` data-loader
+    workers.
 
-    ``model.pt`` is written last. A ``checkpoint.pt`` left by a killed run with the same settings
-    is resumed; one written with other settings or inputs (the job reran because they changed) is
+    ``model.pt`` is written last, then ``checkpoint.pt`` and ``best.pt`` are removed (neither is
+    an output of the rule). A ``checkpoint.pt`` left by a killed run with the same settings is
+    resumed; one written with other settings or inputs (the job reran because they changed) is
     moved aside to ``checkpoint.pt.stale`` and training starts afresh
     (:func:`~vprscale.deep.train.checkpoint.resolve_resume`).
     """

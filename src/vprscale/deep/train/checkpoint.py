@@ -1,5 +1,8 @@
 """Checkpoints (crash recovery), the model file, and the one decision of what a run resumes.
 
+A checkpoint lives only while its run does: once ``model.pt`` is written it is removed, and so is
+``best.pt`` (:func:`remove_scratch`, :data:`SCRATCH_FILES`).
+
 ``checkpoint.pt`` (:data:`CHECKPOINT_FORMAT`) holds everything a resumed run needs: weights,
 optimiser, scheduler and scaler states, the iteration and epoch, the partial sums of the epoch,
 the history, the conf and store it was written with, and every rank's RNG states.
@@ -53,6 +56,10 @@ OUTPUT_FILES = (
     "best.pt",
     "model.pt",
 )
+# what only a run in progress needs: the checkpoint (crash recovery) and best.pt (train.select
+# places: the best pass's weights, which model.pt holds once written). Removed once model.pt is
+# written (remove_scratch); neither is a workflow output, so their removal reruns nothing.
+SCRATCH_FILES = ("checkpoint.pt", "best.pt")
 INPUTS_FILE = "train_inputs.json"
 
 
@@ -246,6 +253,26 @@ def save_trained(state: TrainState, summary: dict, meta: Mapping[str, Any] | Non
     )
 
 
+def remove_scratch(out: Path, log: RankLog) -> None:
+    """Remove :data:`SCRATCH_FILES` of a finished run in ``out`` (call it on rank 0 once
+    ``model.pt`` is written): ~3x a model's weights that nothing reads after training, since
+    the final checkpoint is not resumed (:func:`_not_resumable`) and best.pt's weights are
+    model.pt's. A run extended to more iterations then trains afresh from its initial weights
+    (the same weights as an extension, at the cost of the earlier iterations)."""
+    model = out / "model.pt"
+    if not model.is_file():  # never before training finished: a killed run resumes from it
+        raise RuntimeError(f"{model} is not written: the checkpoint is still needed")
+    removed = []
+    for name in SCRATCH_FILES:
+        path = out / name
+        if path.is_file():
+            size = path.stat().st_size
+            path.unlink()
+            removed.append(f"{name} ({size / 2**20:.0f} MiB)")
+    if removed:
+        log.info("training finished: removed %s from %s", ", ".join(removed), out)
+
+
 # --------------------------------------------------------------------------------------------
 # What a run starts from
 
@@ -304,7 +331,8 @@ def resolve_resume(
        and ``train_inputs.json`` records ``inputs``.
     2. With ``resume``, a ``model.pt`` of other settings or another store is refused
        (``ValueError``); one of the same length means the run is finished (``finished``);
-       another length continues from the checkpoint.
+       another length continues from the checkpoint if it was kept (``train(...,
+       keep_checkpoint=True)``), else trains afresh.
     3. With ``resume``, a ``checkpoint.pt`` is refused when it is no checkpoint, was written with
        other settings or another store (naming the keys), or is beyond ``iterations``. It is
        moved aside to ``checkpoint.pt.stale`` (a fresh start, with a warning) when it is the
