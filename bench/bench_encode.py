@@ -26,6 +26,7 @@ from functools import partial
 from pathlib import Path
 
 import h5py
+import hdf5plugin  # noqa: F401  (the caches' Zstandard filter)
 import numpy as np
 
 from vprscale.encoders import get_encoder

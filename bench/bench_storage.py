@@ -2,7 +2,8 @@
 
 Every dataset of a real cache file (a default run's ``results/features/.../amosnet.h5`` and
 ``results/descriptors/.../multiscale.h5``) is rewritten with each of h5py's built-in lossless
-filters (none, lzf, gzip 1/4/6, each with and without the shuffle filter) and chunk shapes
+filters (none, lzf, gzip 1/4/6) and Zstandard 1/3/6 (hdf5plugin; the one vprscale.io uses),
+each with and without the shuffle filter, and chunk shapes
 (``frame``: one frame per chunk; ``rows16``: 16 frames per chunk; ``auto``: h5py's guess),
 written ``--batch`` rows at a time as the ``extract_features`` rule writes them. Reported per
 variant (best of ``--rounds``; the machine is shared and noisy): the size against the original
@@ -25,6 +26,7 @@ import time
 from pathlib import Path
 
 import h5py
+import hdf5plugin  # noqa: F401  (the caches' Zstandard filter)
 import numpy as np
 
 DEFAULT_FILES = (
@@ -37,6 +39,9 @@ FILTERS = [
     ("gzip1", "gzip", 1),
     ("gzip4", "gzip", 4),
     ("gzip6", "gzip", 6),
+    ("zstd1", 32015, (1,)),  # Zstandard (hdf5plugin): what vprscale.io uses, level 1 for features
+    ("zstd3", 32015, (3,)),
+    ("zstd6", 32015, (6,)),  # and level 6 for descriptors
 ]
 
 

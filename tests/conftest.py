@@ -2,6 +2,7 @@
 
 from pathlib import Path
 
+import hdf5plugin  # noqa: F401  (the caches' Zstandard filter, for tests that read them with h5py)
 import numpy as np
 import pytest
 

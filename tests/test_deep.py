@@ -153,7 +153,8 @@ def test_feature_cache_layout(deep_run):
         assert len(json.loads(h5.attrs["images"])) == 10
         assert (np.asarray(h5["conv5"]) >= 0).all()  # post-ReLU
         for layer in CONV6:  # lossless compression in chunks of whole frames
-            assert h5[layer].compression == "gzip" and h5[layer].chunks[1:] == h5[layer].shape[1:]
+            assert "32015" in h5[layer]._filters  # Zstandard
+            assert h5[layer].chunks[1:] == h5[layer].shape[1:]
 
 
 def test_hybridnet_starts_from_the_fractal_caffenet(deep_run):

@@ -11,13 +11,28 @@ import numpy as np
 import pytest
 
 from vprscale.datasets.index import TraverseIndex, save_index
-from vprscale.io import H5_CHUNK_BYTES, H5_COMPRESSION, h5_array_options, write_image
+from vprscale.io import (
+    H5_CHUNK_BYTES,
+    H5_DESCRIPTOR_LEVEL,
+    H5_FEATURE_LEVEL,
+    H5_ZSTD_FILTER,
+    h5_array_options,
+    h5_compression,
+    write_image,
+)
+
+
+def zstd_level(dataset) -> int | None:
+    """The Zstandard level of an HDF5 dataset, or None when it has no such filter."""
+    filters = dataset._filters
+    return filters[str(H5_ZSTD_FILTER)][0] if str(H5_ZSTD_FILTER) in filters else None
 
 
 def test_array_options_chunk_whole_frames_of_at_least_the_target_size():
-    assert H5_COMPRESSION == {"compression": "gzip", "compression_opts": 1, "shuffle": False}
+    assert h5_compression(3) == {"compression": 32015, "compression_opts": (3,), "shuffle": False}
     conv = h5_array_options((150, 384, 7, 7), np.float32)  # 75 KiB a frame
-    assert conv == {"chunks": (1, 384, 7, 7), **H5_COMPRESSION}
+    assert conv == {"chunks": (1, 384, 7, 7), **h5_compression(H5_FEATURE_LEVEL)}
+    assert h5_array_options((150, 4096), np.float32, 6)["compression_opts"] == (6,)
     fc7 = h5_array_options((150, 4096), np.float32)  # 16 KiB a frame: 4 frames a chunk
     assert fc7["chunks"] == (4, 4096) and 4 * 4096 * 4 >= H5_CHUNK_BYTES
     assert h5_array_options((150, 4096), np.float16)["chunks"] == (8, 4096)
@@ -55,7 +70,7 @@ def _arrays(path) -> dict:
 
 def _plain(monkeypatch, module):
     """The writer of ``module`` as it was before compression: contiguous, unfiltered."""
-    monkeypatch.setattr(module, "h5_array_options", lambda shape, dtype: {})
+    monkeypatch.setattr(module, "h5_array_options", lambda shape, dtype, level=1: {})
 
 
 def _identical(a: dict, b: dict) -> None:
@@ -94,9 +109,9 @@ def test_feature_files_are_compressed_and_read_back_bit_for_bit(tmp_path, monkey
         extract_features(conf, inputs, plain)
     with h5py.File(packed) as a, h5py.File(plain) as b:
         for layer in layers:
-            assert a[layer].compression == "gzip" and a[layer].compression_opts == 1
+            assert zstd_level(a[layer]) == H5_FEATURE_LEVEL
             assert not a[layer].shuffle and a[layer].chunks[1:] == a[layer].shape[1:]
-            assert b[layer].compression is None
+            assert b[layer].compression is None and zstd_level(b[layer]) is None
         assert dict(a.attrs) == dict(b.attrs)
         assert json.loads(a.attrs["layers"]) == layers
     assert packed.stat().st_size < plain.stat().st_size  # post-ReLU maps: many exact zeros
@@ -146,7 +161,7 @@ def test_descriptor_files_are_compressed_and_read_back_bit_for_bit(tmp_path, mon
             stage.encode(job, inputs, plain)
         with h5py.File(packed) as a:
             for label in labels:
-                assert a[label].compression == "gzip" and a[label].dtype == np.float32
+                assert zstd_level(a[label]) == H5_DESCRIPTOR_LEVEL and a[label].dtype == np.float32
                 assert a[label].chunks[1:] == a[label].shape[1:]  # whole rows
         _identical(_arrays(packed), _arrays(plain))
 

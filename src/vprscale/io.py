@@ -147,32 +147,53 @@ def clear_generated(out_dir: str | os.PathLike, folders: list[str], listed_key: 
             shutil.rmtree(target)
 
 
-# The HDF5 array caches (features, descriptors) are stored with lossless compression: deflate
-# ("gzip", built into every HDF5 library, unlike h5py's lzf) at level 1, without the shuffle
-# filter, in chunks of whole frames of at least H5_CHUNK_BYTES. A reader gets the same arrays bit
-# for bit; h5py decodes them. Measured on a default run's files (bench/bench_storage.py, 2 shared
-# cores): feature files keep 0.42-0.55 of their size (0.51 in all), multiscale descriptors
-# 0.41-0.45, crosslayer 0.80, holistic 0.91 (0.52 in all); a 40 MB feature file takes ~0.5 s
-# more to extract (6.9 -> 7.4 s) and ~0.3 s more to read whole, a multiscale encoding ~0.8 s
-# more (its reading and writing). Levels 4 and 6 save 1-4% more at 1.3-2x the write time
-# (reading is as fast); the shuffle filter makes these post-ReLU maps (about half exact zeros)
-# larger, not smaller (0.49-0.67); lzf keeps 0.48-0.61 (features) and 0.55-0.57 (multiscale) at
-# about gzip's read time. One frame or many per chunk changes nothing measurable; a frame is never
-# split, so a reader of frame ranges decodes only the chunks it reads.
-H5_COMPRESSION = {"compression": "gzip", "compression_opts": 1, "shuffle": False}
+# The HDF5 array caches (features, descriptors) are stored with lossless compression: Zstandard
+# (HDF5 filter 32015, registered by the hdf5plugin package, which h5py_filters() imports), no
+# shuffle filter, in chunks of whole frames of at least H5_CHUNK_BYTES. A reader gets the same
+# arrays bit for bit. Measured on a default run's files (bench/bench_storage.py; 2 shared cores,
+# best of 3, a 40 MB feature file and a 23 MB multiscale file):
+#   feature file     gzip 1: 0.424 of its size, write 1.2 s, read 0.26-0.38 s
+#                    zstd 1: 0.399, write 0.29-0.36 s, read 0.10-0.12 s (uncompressed: 0.03 s)
+#   multiscale       gzip 1: 0.413, write 0.53 s, read 0.17 s
+#                    zstd 1: 0.505, write 0.14 s; zstd 6: 0.384, write 0.51 s, read 0.06-0.08 s
+# Every feature file is read about five times (three encoders, the cross-layer fit, the cnn
+# rows of raw layers) and every reference descriptor file by each of its pairs' match jobs, so
+# the decoder's speed is paid over and over: zstd reads about 3x faster than deflate at the same
+# size. Features use level 1 (higher levels save 1-2% at 2-3x the write time); descriptors level
+# 6, where multiscale's sparser maxima gain 25% over level 1. The shuffle filter makes these
+# post-ReLU arrays (about half exact zeros) larger (gzip 1 + shuffle: 0.49-0.67). A frame is
+# never split, so a reader of frame ranges decodes only the chunks it reads. Files written by
+# vprscale need the filter to be read elsewhere: `import hdf5plugin` before h5py opens them.
+H5_ZSTD_FILTER = 32015
+H5_FEATURE_LEVEL = 1
+H5_DESCRIPTOR_LEVEL = 6
 H5_CHUNK_BYTES = 64 * 2**10
 
 
-def h5_array_options(shape: tuple[int, ...], dtype: Any) -> dict:
+def h5py_filters():
+    """``h5py``, with the compression filters of the array caches registered (hdf5plugin)."""
+    import h5py
+    import hdf5plugin  # noqa: F401  (registers the Zstandard filter with HDF5)
+
+    return h5py
+
+
+def h5_compression(level: int) -> dict:
+    """The ``create_dataset`` keywords of Zstandard at ``level`` (1 .. 22), no shuffle."""
+    return {"compression": H5_ZSTD_FILTER, "compression_opts": (int(level),), "shuffle": False}
+
+
+def h5_array_options(shape: tuple[int, ...], dtype: Any, level: int = H5_FEATURE_LEVEL) -> dict:
     """``h5py`` ``create_dataset`` keywords for an ``(N, ...)`` array of N frames in an array
-    cache: :data:`H5_COMPRESSION` in chunks of whole frames, the fewest that make
+    cache: Zstandard at ``level`` (:data:`H5_FEATURE_LEVEL` for features,
+    :data:`H5_DESCRIPTOR_LEVEL` for descriptors) in chunks of whole frames, the fewest that make
     :data:`H5_CHUNK_BYTES` (all N if fewer); none for an empty array (HDF5 chunks none)."""
     shape = tuple(int(n) for n in shape)
     if not shape or 0 in shape:
         return {}
     row_bytes = int(np.prod(shape[1:], dtype=np.int64)) * np.dtype(dtype).itemsize
     rows = max(1, min(shape[0], -(-H5_CHUNK_BYTES // row_bytes)))
-    return {"chunks": (rows, *shape[1:]), **H5_COMPRESSION}
+    return {"chunks": (rows, *shape[1:]), **h5_compression(level)}
 
 
 class DamagedFileError(OSError):
@@ -193,7 +214,7 @@ def damaged(path: str | os.PathLike, what: str, err: BaseException) -> DamagedFi
 def open_h5(path: str | os.PathLike, what: str):
     """``h5py.File(path, "r")``, with :func:`damaged`'s error for a file that exists but cannot
     be opened (a truncated or overwritten HDF5 file gives h5py's low-level error otherwise)."""
-    import h5py
+    h5py = h5py_filters()
 
     try:
         return h5py.File(path, "r")

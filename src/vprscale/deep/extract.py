@@ -7,8 +7,8 @@ stages)::
         /{layer}     (N, C, H, W) for conv layers, (N, D) for fc layers, in frame order,
                      post-ReLU as Caffe's in-place ReLU leaves them (fc8: the logits);
                      dtype cnn.feature_dtype (float32 default, float16 allowed); stored
-                     losslessly compressed (vprscale.io.H5_COMPRESSION: gzip level 1, chunks of
-                     whole frames), read back bit for bit
+                     losslessly compressed (vprscale.io.h5_array_options: Zstandard level
+                     1, chunks of whole frames), read back bit for bit
         attrs        model, network, weights (the tables' label), layers, input_size,
                      n_images, images (JSON list of the frames, relative to the dataset root),
                      index_fingerprint (of the traverse's index), dtype
@@ -27,7 +27,7 @@ import time
 import numpy as np
 
 from vprscale.datasets.index import load_index
-from vprscale.io import atomic_path, h5_array_options, read_image
+from vprscale.io import atomic_path, h5_array_options, h5py_filters, read_image
 from vprscale.log import job_threads, logger
 
 
@@ -61,7 +61,7 @@ def extract_features(
     model file) and ``index`` (the traverse's index). ``output``: the feature file
     ``results/features/<d>/<t>/<m>.h5``. ``threads``: torch threads and image readers.
     """
-    import h5py
+    h5py = h5py_filters()
     import torch
 
     from vprscale.deep import nets

@@ -24,7 +24,7 @@ Files (``results/README.md`` has the full layout)::
     results/descriptors/{dataset}/{traverse}/{model}/{encoder}/{reference}.h5   (fitted on it)
 
 A descriptor file has one ``(N, D)`` float32 dataset per layer label, in frame order (stored
-losslessly compressed, :data:`vprscale.io.H5_COMPRESSION`, as the feature cache is), and the
+losslessly compressed, :func:`vprscale.io.h5_array_options`, as the feature cache is), and the
 feature file's attributes (model, network, weights, images, index_fingerprint) plus ``encoder``,
 ``conf`` (JSON) and ``fitted_on``. Encoders stream over the activations ``cnn.encode_chunk``
 images at a time, so memory stays bounded for long traverses.
@@ -42,7 +42,15 @@ import numpy as np
 
 from vprscale.defaults import merge_defaults
 from vprscale.encoders import METRICS, Encoder, get_encoder, load_plugin, source_layers
-from vprscale.io import atomic_path, damaged, h5_array_options, open_h5, save_npz
+from vprscale.io import (
+    H5_DESCRIPTOR_LEVEL,
+    atomic_path,
+    damaged,
+    h5_array_options,
+    h5py_filters,
+    open_h5,
+    save_npz,
+)
 from vprscale.log import logger
 
 SPEC_KEYS = ("type", "plugin", "models", "layers")
@@ -244,7 +252,7 @@ def encode(conf: dict, inputs: dict, output: str | Path) -> dict[str, tuple[int,
     conf: as :func:`fit_encoder`'s; inputs: ``features``, and ``state`` (the fitted state on the
     pair's reference) for a fitted encoder.
     """
-    import h5py
+    h5py = h5py_filters()
 
     name, features, labels, chunk_size = (
         conf["encoder"],
@@ -284,7 +292,7 @@ def encode(conf: dict, inputs: dict, output: str | Path) -> dict[str, tuple[int,
                         label,
                         shape=shape,
                         dtype=np.float32,
-                        **h5_array_options(shape, np.float32),
+                        **h5_array_options(shape, np.float32, H5_DESCRIPTOR_LEVEL),
                     )
                 elif desc.shape[1] != dataset.shape[1]:
                     raise ValueError(
