@@ -112,11 +112,11 @@ def test_every_rule_runs_the_stage_function_of_its_name():
 
 
 def test_the_stages_that_change_process_state_keep_a_process_of_their_own():
-    """Training and initialisation (torch's global RNG), the figures that load networks (pyplot,
-    torch.set_num_threads), the BoW verification (threadpool_limits), the generators (fork,
-    process pools) and the downloads run as scripts; everything else runs in-process. Feature
-    extraction runs in-process although it sets torch's thread count: every extraction job sets
-    the same one (its rule's threads), and no other in-process stage uses torch."""
+    """Training and initialisation (torch's global RNG), the BoW verification
+    (threadpool_limits), the generators (fork, process pools) and the downloads run as scripts;
+    everything else runs in-process. Feature extraction and the two figures that run networks
+    run in-process although they set torch's thread count: each sets its rule's threads, 2 for
+    all three, and no other in-process stage uses torch."""
     own = {n for n, (_, how, _) in rule_stages().items() if how != "run_stage"}
     assert own == {
         "download_dataset",
@@ -126,11 +126,11 @@ def test_the_stages_that_change_process_state_keep_a_process_of_their_own():
         "generate_webcams",
         "init_model",
         "train_model",
-        "network_figure",
-        "heatmap_figure",
         "verify_bow",
     }
-    allowed = {"vprscale.deep.extract.extract_features": {"set_num_threads"}}
+    torch_stages = ("deep.extract.extract_features", "eval.internals.network_figure")
+    torch_stages += ("eval.heatmaps.heatmap_figure",)
+    allowed = {f"vprscale.{t}": {"set_num_threads"} for t in torch_stages}
     for _, how, target in rule_stages().values():
         if how == "run_stage":
             source = inspect.getsource(importlib.import_module(target.rpartition(".")[0]))

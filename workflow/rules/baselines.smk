@@ -145,7 +145,12 @@ rule sad_difference:
         conf=stage_conf("sad_difference"),
     run:
         run_stage(
-            "vprscale.baselines.sad.sad_difference", input, output, params, log, threads
+            "vprscale.baselines.sad.sad_difference",
+            input,
+            output,
+            params,
+            log,
+            threads,
         )
 
 

@@ -108,5 +108,10 @@ rule ground_truth:
         conf=stage_conf("ground_truth"),
     run:
         run_stage(
-            "vprscale.datasets.stages.ground_truth", input, output, params, log, threads
+            "vprscale.datasets.stages.ground_truth",
+            input,
+            output,
+            params,
+            log,
+            threads,
         )

@@ -84,7 +84,12 @@ rule subset_store:
         conf=stage_conf("subset_store"),
     run:
         run_stage(
-            "vprscale.deep.scaling.subset_store", input, output, params, log, threads
+            "vprscale.deep.scaling.subset_store",
+            input,
+            output,
+            params,
+            log,
+            threads,
         )
 
 
@@ -113,7 +118,12 @@ rule scaling_table:
         conf=stage_conf("scaling_table"),
     run:
         run_stage(
-            "vprscale.deep.scaling.scaling_table", input, output, params, log, threads
+            "vprscale.deep.scaling.scaling_table",
+            input,
+            output,
+            params,
+            log,
+            threads,
         )
 
 

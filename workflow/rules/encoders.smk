@@ -75,5 +75,10 @@ for name, spec in PLAN.encoders.items():
             conf=stage_conf("encode", encoder=name),
         run:
             run_stage(
-                "vprscale.encoders.encode.encode", input, output, params, log, threads
+                "vprscale.encoders.encode.encode",
+                input,
+                output,
+                params,
+                log,
+                threads,
             )

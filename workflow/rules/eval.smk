@@ -128,7 +128,12 @@ rule dataset_table:
         conf=stage_conf("dataset_table"),
     run:
         run_stage(
-            "vprscale.eval.tables.dataset_table", input, output, params, log, threads
+            "vprscale.eval.tables.dataset_table",
+            input,
+            output,
+            params,
+            log,
+            threads,
         )
 
 
@@ -177,7 +182,12 @@ rule encoder_table:
         conf=stage_conf("encoder_table"),
     run:
         run_stage(
-            "vprscale.eval.tables.encoder_table", input, output, params, log, threads
+            "vprscale.eval.tables.encoder_table",
+            input,
+            output,
+            params,
+            log,
+            threads,
         )
 
 
@@ -335,8 +345,15 @@ rule network_figure:
     threads: 2
     params:
         conf=stage_conf("network_figure"),
-    script:
-        "../scripts/network_figure.py"
+    run:
+        run_stage(
+            "vprscale.eval.internals.network_figure",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
 
 
 rule heatmap_figure:
@@ -359,5 +376,7 @@ rule heatmap_figure:
     threads: 2
     params:
         conf=stage_conf("heatmap_figure"),
-    script:
-        "../scripts/heatmap_figure.py"
+    run:
+        run_stage(
+            "vprscale.eval.heatmaps.heatmap_figure", input, output, params, log, threads
+        )

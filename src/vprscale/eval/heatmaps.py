@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from vprscale.eval.style import subplots
 from vprscale.io import atomic_path
 
 
@@ -45,10 +46,6 @@ def heatmap_figure(conf: dict, inputs: dict, output: str, threads: int = 1) -> d
     in the order of ``inputs["models"]``), ``dataset``, ``reference``, ``query``; ``inputs``:
     ``models`` (model files), ``reference`` and ``query`` (traverse indices), ``matches`` (the
     deciding match file), ``ground_truth``; ``output``: the figure. Returns the cases drawn."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import torch
 
     from vprscale.datasets.groundtruth import load_ground_truth
@@ -60,6 +57,7 @@ def heatmap_figure(conf: dict, inputs: dict, output: str, threads: int = 1) -> d
     from vprscale.io import read_image
     from vprscale.match.matchfile import load_matches
 
+    # process-wide, but set to the rule's threads as every in-process torch stage does
     torch.set_num_threads(max(1, threads))
     refs = load_index(inputs["reference"]).verify()
     queries = load_index(inputs["query"]).verify()
@@ -114,7 +112,7 @@ def heatmap_figure(conf: dict, inputs: dict, output: str, threads: int = 1) -> d
             ]
     ncols = 1 + len(inputs["models"])
     nrows = max(len(images), 1)
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         nrows, ncols, figsize=(1.7 * ncols, 1.55 * nrows + 0.5), dpi=110, squeeze=False
     )
     for i, (label, _) in enumerate(images):
@@ -140,5 +138,4 @@ def heatmap_figure(conf: dict, inputs: dict, output: str, threads: int = 1) -> d
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.35 / (1.55 * nrows + 0.5)))
     with atomic_path(output) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)
     return {"cases": cases, "images": [label for label, _ in images]}

@@ -20,6 +20,7 @@ import math
 
 import numpy as np
 
+from vprscale.eval.style import subplots
 from vprscale.io import atomic_path
 
 GREY_FRONT_ENDS = ("lcn", "histeq")  # front ends whose output is one grey image in 3 channels
@@ -88,10 +89,6 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
     ``max_images``; ``inputs``: ``model`` (model file) and ``index`` (the pool's traverse index);
     ``output``: ``filters`` and ``patches`` (PNG). Returns the patches' activations per layer and
     filter."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     import torch
 
     from vprscale.datasets.index import load_index
@@ -101,6 +98,7 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
     from vprscale.deep.nets.preprocess import preprocess_batch, resize_for, resize_for_caffe
     from vprscale.io import read_image
 
+    # process-wide, but set to the rule's threads as every in-process torch stage does
     torch.set_num_threads(max(1, threads))
     model, meta = load_model(inputs["model"])
     model.eval()
@@ -136,7 +134,7 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
     grey = meta.get("input_norm", "none") in GREY_FRONT_ENDS
     if grey:  # the three input channels are one grey image: a filter's response is their sum
         weights = np.repeat(weights.sum(axis=1, keepdims=True), 3, axis=1)
-    fig, ax = plt.subplots(figsize=(5, 5), dpi=120)
+    fig, ax = subplots(figsize=(5, 5), dpi=120)
     ax.imshow(filter_mosaic(weights), interpolation="nearest")
     ax.axis("off")
     ax.set_title(
@@ -147,7 +145,6 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
     fig.tight_layout()
     with atomic_path(output["filters"]) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)
 
     k, per_layer = int(conf["k"]), int(conf["filters_per_layer"])
     result: dict[str, dict[int, list[float]]] = {}
@@ -157,7 +154,7 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
         for layer in layers
     }
     rows = [(layer, f) for layer in layers for f in patches_of[layer]]
-    fig, axes = plt.subplots(
+    fig, axes = subplots(
         max(len(rows), 1), k, figsize=(0.9 * k, 0.95 * max(len(rows), 1)), dpi=110, squeeze=False
     )
     for r, (layer, f) in enumerate(rows):
@@ -179,7 +176,6 @@ def network_figure(conf: dict, inputs: dict, output: dict, threads: int = 1) -> 
     fig.tight_layout(rect=(0.04, 0, 1, 0.97))
     with atomic_path(output["patches"]) as tmp:
         fig.savefig(tmp, format="png")
-    plt.close(fig)
     return result
 
 
