@@ -45,21 +45,47 @@ class _NoTracebackFormatter(logging.Formatter):
         return super().format(bare)
 
 
-def setup_logging(log_file: str | None = None, level: int = logging.INFO) -> logging.Logger:
-    """Route the package logger to stderr (``level`` and up, no tracebacks) and, when given,
-    to ``log_file`` (a rule's ``log:``; DEBUG and up, with tracebacks)."""
+def _detach_handlers() -> None:
     for handler in list(logger.handlers):
         logger.removeHandler(handler)
         handler.close()
+
+
+def _terminal_handler(level: int) -> logging.Handler:
+    """stderr, ``level`` and up, without tracebacks."""
     terminal = logging.StreamHandler(sys.stderr)
     terminal.setLevel(level)
     terminal.setFormatter(_NoTracebackFormatter(FORMAT, datefmt=DATEFMT))
-    logger.addHandler(terminal)
+    return terminal
+
+
+def _file_handler(log_file: str) -> logging.Handler:
+    """A rule's log file, DEBUG and up, with tracebacks."""
+    handler = logging.FileHandler(log_file, mode="w")
+    handler.setLevel(logging.DEBUG)
+    handler.setFormatter(logging.Formatter(FORMAT, datefmt=DATEFMT))
+    return handler
+
+
+def _call_line(name: str, args, kwargs) -> str:
+    """``stage(arg, ..., key=value)``: the call a job logs at DEBUG (its log file only)."""
+    return (
+        f"{name}(" + ", ".join([*map(repr, args), *(f"{k}={v!r}" for k, v in kwargs.items())]) + ")"
+    )
+
+
+def _failure_line(name: str, err: BaseException, log_file: str) -> str:
+    """The one terminal line of a failed stage."""
+    return f"{name} failed: {_describe(err)}  (traceback: {log_file})"
+
+
+def setup_logging(log_file: str | None = None, level: int = logging.INFO) -> logging.Logger:
+    """Route the package logger to stderr (``level`` and up, no tracebacks) and, when given,
+    to ``log_file`` (a rule's ``log:``; DEBUG and up, with tracebacks)."""
+    _detach_handlers()
+    logger.addHandler(_terminal_handler(level))
     if log_file:
-        file_handler = logging.FileHandler(log_file, mode="w")
-        file_handler.setLevel(logging.DEBUG)
-        file_handler.setFormatter(logging.Formatter(FORMAT, datefmt=DATEFMT))
-        logger.addHandler(file_handler)
+        logger.addHandler(_file_handler(log_file))
     logger.setLevel(min(level, logging.DEBUG) if log_file else level)
     logger.propagate = False
     return logger
@@ -81,17 +107,13 @@ def run_logged(log_file: str | None, func, *args, **kwargs):
     """
     name = getattr(func, "__qualname__", repr(func))
     log = setup_logging(log_file)
-    log.debug(
-        "%s(%s)",
-        name,
-        ", ".join([*map(repr, args), *(f"{k}={v!r}" for k, v in kwargs.items())]),
-    )
+    log.debug("%s", _call_line(name, args, kwargs))
     try:
         return func(*args, **kwargs)
     except Exception as err:
         if not log_file:
             raise
-        log.error("%s failed: %s  (traceback: %s)", name, _describe(err), log_file, exc_info=True)
+        log.error("%s", _failure_line(name, err, log_file), exc_info=True)
         raise SystemExit(1) from None
 
 
@@ -159,13 +181,8 @@ def _in_process_logging() -> None:
     with _setup_lock:
         if any(isinstance(h, _JobLogRouter) for h in logger.handlers):
             return
-        for handler in list(logger.handlers):
-            logger.removeHandler(handler)
-            handler.close()
-        terminal = logging.StreamHandler(sys.stderr)
-        terminal.setLevel(logging.INFO)
-        terminal.setFormatter(_NoTracebackFormatter(FORMAT, datefmt=DATEFMT))
-        logger.addHandler(terminal)
+        _detach_handlers()
+        logger.addHandler(_terminal_handler(logging.INFO))
         logger.addHandler(_JobLogRouter())
         logger.setLevel(logging.DEBUG)
         logger.propagate = False
@@ -241,25 +258,19 @@ def run_stage(target: str, input, output, params, log, threads: int = 1):
     args, kwargs = _stage_args(stage, params, input, output, threads)
     log_file = str(log[0])
     _in_process_logging()
-    handler = logging.FileHandler(log_file, mode="w")
-    handler.setLevel(logging.DEBUG)
-    handler.setFormatter(logging.Formatter(FORMAT, datefmt=DATEFMT))
+    handler = _file_handler(log_file)
     previous = getattr(_job, "handler", None), getattr(_job, "threads", None)
     import faiss  # noqa: F401  (loaded first, so that its OpenMP runtime gets the job's threads)
 
     _adopt(handler, threads)
     name = getattr(stage, "__qualname__", target)
     try:
-        logger.debug(
-            "%s(%s)",
-            name,
-            ", ".join([*map(repr, args), *(f"{k}={v!r}" for k, v in kwargs.items())]),
-        )
+        logger.debug("%s", _call_line(name, args, kwargs))
         try:
             return stage(*args, **kwargs)
         except Exception as err:
-            line = f"{name} failed: {_describe(err)}  (traceback: {log_file})"
-            logger.error(line, exc_info=True)
+            line = _failure_line(name, err, log_file)
+            logger.error("%s", line, exc_info=True)
             raise StageFailed(line) from None
     finally:
         _job.handler, _job.threads = previous
