@@ -378,5 +378,10 @@ rule heatmap_figure:
         conf=stage_conf("heatmap_figure"),
     run:
         run_stage(
-            "vprscale.eval.heatmaps.heatmap_figure", input, output, params, log, threads
+            "vprscale.eval.heatmaps.heatmap_figure",
+            input,
+            output,
+            params,
+            log,
+            threads,
         )
