@@ -10,10 +10,13 @@ line is :func:`run_rule`) or in a thread of the Snakemake process itself (``run:
 interpreter start and the imports (numpy, h5py, scipy, matplotlib: 0.5 to 1.5 s a job), which
 dominate the small evaluation, encoding and matching jobs. Several such jobs share the process, so
 :func:`run_stage` routes each record to the log file of the job whose thread wrote it (threads a
-stage starts through :func:`job_threads` count as the job's), and a stage run this way must not
-change process-wide state (global RNGs, ``torch.set_num_threads``, pyplot, warnings filters,
-``os.environ``): the rules whose stages do (training, weight initialisation, feature extraction,
-the figures that load networks, the downloads and the generators that fork) keep their scripts.
+stage starts through :func:`job_threads` count as the job's), gives each job's threads its
+rule's BLAS and OpenMP thread count (:func:`limit_threads`), and a stage run this way must not
+change process-wide state (global RNGs, pyplot, warnings filters, BLAS thread limits,
+``os.environ``): the rules whose stages do (training, weight initialisation, the BoW
+verification, the downloads and the generators that fork) keep their scripts. The torch stages
+that run in-process (extraction, the network and heat-map figures) set torch's thread count to
+their rule's threads, 2 for all of them.
 """
 
 from __future__ import annotations
@@ -157,7 +160,8 @@ def run_rule(smk, stage):
 # --------------------------------------------------------------------------------------------
 # stages run in a thread of the Snakemake process (rules with ``run: run_stage(...)``)
 
-_job = threading.local()  # .handler: the running job's log file handler, in its threads
+# in a job's threads: .handler, its log file's handler; .threads, its rule's threads
+_job = threading.local()
 
 
 class StageFailed(Exception):
@@ -218,6 +222,16 @@ def limit_threads(threads: int) -> None:
 
 
 _natives: dict[str, ctypes.CDLL] = {}
+# the modules whose native BLAS / OpenMP runtimes the stages use: loaded before a job's limits
+# are set (limit_threads reaches only loaded libraries; one loaded later by the stage itself
+# would run at its default thread count, not the job's)
+_RUNTIMES = ("faiss", "scipy.linalg")
+
+
+def _load_runtimes() -> None:
+    for module in _RUNTIMES:
+        if module not in sys.modules:
+            importlib.import_module(module)
 
 
 def _native(path: str) -> ctypes.CDLL:
@@ -258,13 +272,12 @@ def run_stage(target: str, input, output, params, log, threads: int = 1):
     args, kwargs = _stage_args(stage, params, input, output, threads)
     log_file = str(log[0])
     _in_process_logging()
+    _load_runtimes()
     handler = _file_handler(log_file)
     previous = getattr(_job, "handler", None), getattr(_job, "threads", None)
-    import faiss  # noqa: F401  (loaded first, so that its OpenMP runtime gets the job's threads)
-
-    _adopt(handler, threads)
     name = getattr(stage, "__qualname__", target)
     try:
+        _adopt(handler, threads)
         logger.debug("%s", _call_line(name, args, kwargs))
         try:
             return stage(*args, **kwargs)
