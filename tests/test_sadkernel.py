@@ -280,7 +280,7 @@ def test_difference_stages_pass_threads(tmp_path):
         calls.append(chunk_size)
         return np.zeros((len(query), len(reference)), dtype=np.float32)
 
-    sad.write_difference(without_threads, {"chunk_size": 3}, inputs, tmp_path / "Z.npy", "z", 2)
+    sad.write_difference(without_threads, {"chunk_size": 3}, inputs, tmp_path / "Z.npy", "z")
     assert calls == [3]
 
 

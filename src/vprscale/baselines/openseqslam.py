@@ -68,6 +68,7 @@ parameters):
 
 from __future__ import annotations
 
+import functools
 import math
 import numbers
 import os
@@ -549,7 +550,8 @@ def openseqslam_difference(conf: dict, inputs: dict, output: str, threads: int =
     number of references. conf: ``chunk_size``; inputs: ``query``, ``reference``; ``threads``
     for the SAD kernel."""
     what = "OpenSeqSLAM difference matrix"
-    return write_difference(difference_matrix_exact, conf, inputs, output, what, threads)
+    difference = functools.partial(difference_matrix_exact, threads=threads)
+    return write_difference(difference, conf, inputs, output, what)
 
 
 def match_seqslam(conf: dict, inputs: dict, output: str, threads: int = 1):

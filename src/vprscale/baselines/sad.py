@@ -22,7 +22,6 @@ each given its own preprocessing or difference function.
 
 from __future__ import annotations
 
-import inspect
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -75,19 +74,12 @@ def warn_short(n_queries: int, conf: dict, what: str) -> None:
 
 
 def write_difference(
-    difference: Callable,
-    conf: dict,
-    inputs: dict,
-    output: str | Path,
-    what: str,
-    threads: int = 1,
+    difference: Callable, conf: dict, inputs: dict, output: str | Path, what: str
 ) -> np.ndarray:
-    """``difference(query, reference, chunk_size=...)`` of two preprocessed traverses, saved;
-    ``threads=threads`` is passed too where ``difference`` takes it."""
+    """``difference(query, reference, chunk_size=...)`` of two preprocessed traverses, saved."""
     query, reference = np.load(inputs["query"]), np.load(inputs["reference"])
-    kwargs = {"threads": threads} if "threads" in inspect.signature(difference).parameters else {}
     t0 = time.perf_counter()
-    D = difference(query, reference, chunk_size=conf["chunk_size"], **kwargs)
+    D = difference(query, reference, chunk_size=conf["chunk_size"])
     logger.info("%s %s in %.2f s", what, D.shape, time.perf_counter() - t0)
     save_npy(output, D)
     return D
