@@ -156,8 +156,9 @@ _sad_1x1 = _make_sad_1xn(1)
 
 @_jit
 def _sad_tiles(q, r, out, span):
-    """``out[i, j] = SAD(q[i], r[j])`` for padded rows (a multiple of ``WIDTH`` bytes, summed in
-    spans of ``span`` bytes, a multiple of ``WIDTH``), tile by tile in parallel."""
+    """``out[i, j] += SAD(q[i], r[j])`` (``out`` zeroed by the caller) for padded rows (a
+    multiple of ``WIDTH`` bytes, summed in spans of ``span`` bytes, a multiple of ``WIDTH``),
+    tile by tile in parallel."""
     n_q, m = q.shape
     n_r = r.shape[0]
     tiles_q = (n_q + TILE_QUERIES - 1) // TILE_QUERIES
@@ -173,24 +174,14 @@ def _sad_tiles(q, r, out, span):
             while j + N_REF <= j1:  # groups of N_REF (= 4) references, against every query
                 for i in range(i0, i1):
                     s = _sad_1xn(q, i, r, j, k0, w)
-                    if k0 == 0:
-                        out[i, j] = s[0]
-                        out[i, j + 1] = s[1]
-                        out[i, j + 2] = s[2]
-                        out[i, j + 3] = s[3]
-                    else:
-                        out[i, j] += s[0]
-                        out[i, j + 1] += s[1]
-                        out[i, j + 2] += s[2]
-                        out[i, j + 3] += s[3]
+                    out[i, j] += s[0]
+                    out[i, j + 1] += s[1]
+                    out[i, j + 2] += s[2]
+                    out[i, j + 3] += s[3]
                 j += N_REF
             while j < j1:  # the last R % 4 references of the tile
                 for i in range(i0, i1):
-                    s1 = _sad_1x1(q, i, r, j, k0, w)
-                    if k0 == 0:
-                        out[i, j] = s1[0]
-                    else:
-                        out[i, j] += s1[0]
+                    out[i, j] += _sad_1x1(q, i, r, j, k0, w)[0]
                 j += 1
 
 
@@ -266,6 +257,6 @@ def sad_matrix(query_u8: np.ndarray, reference_u8: np.ndarray, threads: int = 1)
     dtype = np.int32 if n <= _INT32_MAX_PIXELS else np.int64
     if n == 0 or q.shape[0] == 0 or r.shape[0] == 0:
         return np.zeros((q.shape[0], r.shape[0]), dtype=dtype)
-    out = np.empty((q.shape[0], r.shape[0]), dtype=dtype)
+    out = np.zeros((q.shape[0], r.shape[0]), dtype=dtype)
     _launch(pad_rows(q), pad_rows(r), out, threads)
     return out
