@@ -176,17 +176,6 @@ def _float_l1_kernel():
     return run
 
 
-def _faiss_l1(q: np.ndarray, r: np.ndarray, chunk_size: int) -> np.ndarray:
-    import faiss
-
-    out = np.empty((q.shape[0], r.shape[0]), dtype=np.float32)
-    for start in range(0, q.shape[0], chunk_size):
-        out[start : start + chunk_size] = faiss.pairwise_distances(
-            q[start : start + chunk_size], r, metric=faiss.METRIC_L1
-        )
-    return out
-
-
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--n", type=int, default=3576, help="frames per traverse (Nordland: 3576)")
@@ -203,6 +192,7 @@ def main(argv: list[str] | None = None) -> int:
     from vprscale.baselines import openseqslam as oss
     from vprscale.baselines import sadkernel as sk
     from vprscale.baselines import seqslam as ss
+    from vprscale.match.similarity import similarity_matrix
 
     threads = args.threads or os.cpu_count() or 1
     faiss.omp_set_num_threads(threads)
@@ -275,7 +265,9 @@ def main(argv: list[str] | None = None) -> int:
     float_l1(zq[:4], zr[:4], threads)
     float_compile = time.perf_counter() - t0
     L_numba, t_float_numba = _timed(lambda: float_l1(zq, zr, threads), args.repeat)
-    L_faiss, t_float_faiss = _timed(lambda: _faiss_l1(zq, zr, conf["chunk_size"]), args.repeat)
+    L_faiss, t_float_faiss = _timed(  # the improved variant's L1 path (faiss), un-negated
+        lambda: -similarity_matrix(zq, zr, "l1", conf["chunk_size"]), args.repeat
+    )
     float_same = int(np.sum(L_numba.view(np.uint32) == L_faiss.view(np.uint32)))
     float_rel = float(np.max(np.abs(L_numba - L_faiss) / np.maximum(L_faiss, 1e-30)))
     del L_numba, L_faiss
