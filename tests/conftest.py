@@ -11,6 +11,18 @@ SHARED_DATA = REPO.parent / "shared" / "data"
 
 
 @pytest.fixture
+def detach_log_handlers():
+    """Tests of run_logged and run_stage attach handlers to the package logger (a terminal, a
+    log file, the in-process router); leave none behind for other tests."""
+    from vprscale.log import logger
+
+    yield
+    for handler in list(logger.handlers):
+        logger.removeHandler(handler)
+        handler.close()
+
+
+@pytest.fixture
 def shared_data() -> Path:
     if not SHARED_DATA.is_dir():
         pytest.skip(f"real data not found at {SHARED_DATA}")

@@ -21,13 +21,7 @@ SNAKEFILE = REPO / "workflow" / "Snakefile"
 TRACEBACK = "Traceback (most recent call last)"
 
 
-@pytest.fixture(autouse=True)
-def _detach_log_handlers():
-    """run_logged attaches handlers to the package logger; leave none behind for other tests."""
-    yield
-    for handler in list(logger.handlers):
-        logger.removeHandler(handler)
-        handler.close()
+pytestmark = pytest.mark.usefixtures("detach_log_handlers")
 
 
 # --- run_logged --------------------------------------------------------------------------------

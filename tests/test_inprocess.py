@@ -66,12 +66,7 @@ rule meet:
 """
 
 
-@pytest.fixture(autouse=True)
-def _detach_log_handlers():
-    yield
-    for handler in list(logger.handlers):
-        logger.removeHandler(handler)
-        handler.close()
+pytestmark = pytest.mark.usefixtures("detach_log_handlers")
 
 
 class Files(list):
