@@ -112,6 +112,7 @@ def validate_config(config: dict[str, Any], schema: str | Path | dict = DEFAULT_
     from vprscale.baselines.seqslam import merge_conf
 
     _check_generator("seqslam", config["seqslam"], merge_conf)
+    _check_local_roots(config)
     for name, dconf in config["datasets"].items():
         _check_dataset(name, dconf)
     for name, wconf in config.get("webcams", {}).items():
@@ -124,6 +125,43 @@ def _check_generator(key: str, conf: dict, merge) -> None:
         merge(conf)
     except ValueError as err:
         raise ConfigError(f"config key {key!r}: {err}") from None
+
+
+def _missing_root(key: str, root: str, what: str) -> str:
+    return f"config key {key}.root: folder {root!r} does not exist (expected {what})"
+
+
+def _check_local_roots(config: dict[str, Any]) -> None:
+    """Every ``root:`` of the config that is not a folder, all named at once: a config such as
+    config/paper.yaml, whose local copies (AMOS, Nordland, Eynsham) are placeholders until
+    set, then says in one message each key to set and what it should hold."""
+    from vprscale.datasets.registry import WEBCAM_ARCHIVES
+
+    missing = []
+    for name, dconf in config["datasets"].items():
+        root = dconf.get("root")
+        if root and not Path(root).is_dir():
+            spec = dataset_spec(dconf["kind"])
+            what = f"a local copy of the {spec.kind} dataset" + (
+                f": {spec.manual}" if spec.manual else ""
+            )
+            missing.append(_missing_root(f"datasets.{name}", root, what))
+    for name, wconf in config.get("webcams", {}).items():
+        root = wconf.get("root")
+        if root and not Path(root).is_dir():
+            archive = WEBCAM_ARCHIVES.get(wconf["kind"], {})
+            layout = archive.get("layout", "one folder per camera")
+            what = f"a webcam archive of kind {wconf['kind']}: {layout}"
+            if archive.get("manual"):
+                what += f"; {archive['manual']}"
+            missing.append(_missing_root(f"webcams.{name}", root, what))
+    if len(missing) == 1:
+        raise ConfigError(missing[0])
+    if missing:
+        raise ConfigError(
+            f"{len(missing)} local folders are missing; set each key to your copy (in the config "
+            "file or with --config):\n  " + "\n  ".join(missing)
+        )
 
 
 def _check_dataset(name: str, dconf: dict) -> None:
@@ -142,13 +180,8 @@ def _check_dataset(name: str, dconf: dict) -> None:
                 raise ConfigError(f"config key {key}.{field} is required for kind 'folder'")
         if not root:
             raise ConfigError(f"config key {key}.root is required for kind 'folder'")
-    if root:
-        if not Path(root).is_dir():
-            raise ConfigError(
-                f"config key {key}.root: folder {root!r} does not exist (expected a local copy of "
-                f"the {spec.kind} dataset" + (f": {spec.manual})" if spec.manual else ")")
-            )
-    elif spec.kind not in ("synthetic_route",) and not spec.downloads:
+    # a root that is no folder was named by _check_local_roots, with every other one
+    if not root and spec.kind not in ("synthetic_route",) and not spec.downloads:
         raise ConfigError(
             f"config key {key}.root is required: {spec.kind} has no public download; get "
             f"{spec.manual or 'the dataset'} by hand and set {key}.root to its folder"
@@ -199,5 +232,3 @@ def _check_webcams(name: str, wconf: dict) -> None:
         _check_generator(f"{key}.generate", wconf.get("generate", {}), resolve_webcam_conf)
     elif not root:
         raise ConfigError(f"config key {key}.root is required for kind 'amos' (a local folder)")
-    if root and not Path(root).is_dir():
-        raise ConfigError(f"config key {key}.root: folder {root!r} does not exist")
