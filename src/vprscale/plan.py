@@ -57,6 +57,8 @@ TABLES = Path("results/tables")
 MERGED_TABLE = TABLES / "auc.csv"
 # the PR figure of a pair shows the pixel methods and every model at this row (layer, encoder)
 FIGURE_ROWS = (("conv5", "none"),)
+# frames assumed for a downloaded traverse whose count the registry does not give
+UNKNOWN_FRAMES = 5000
 # the preprocessing keys of seqslam: (what the preprocess jobs read of it)
 PREPROCESS_KEYS = ("image_size", "patch_size")
 
@@ -117,6 +119,21 @@ class Plan:
     def traverse_names(self) -> list[str]:
         """Every traverse of every dataset (a wildcard's values)."""
         return [t for d in self.datasets.values() for t in traverse_specs(d)]
+
+    def frame_count(self, dataset: str, traverse: str) -> int:
+        """How many frames a traverse has, as far as is known before the first job: a local
+        traverse's indexed frames, a generated one's ``generate.n_frames``, else (a download)
+        the registry's count in the paper, or :data:`UNKNOWN_FRAMES`. What the memory
+        estimates of :mod:`vprscale.resources` scale with."""
+        known = self.inputs.frames.get((dataset, traverse))
+        if known is not None:
+            return known
+        d = self.datasets[dataset]
+        if d["kind"] == "synthetic_route":
+            from vprscale.synthetic.routes import resolve_route_conf
+
+            return int(resolve_route_conf(d.get("generate", {}))["n_frames"])
+        return dataset_spec(d["kind"]).frames_in_paper or UNKNOWN_FRAMES
 
     def generated_datasets(self) -> list[str]:
         return [

@@ -71,6 +71,8 @@ rule openseqslam_difference:
     benchmark:
         "results/benchmarks/openseqslam_difference/{dataset}/{reference}/{query}.tsv"
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("openseqslam_difference"),
     params:
         conf=stage_conf("openseqslam_difference"),
     run:
@@ -94,6 +96,8 @@ rule match_seqslam:
     benchmark:
         "results/benchmarks/match_seqslam/{dataset}/{reference}/{query}.tsv"
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("match_seqslam"),
     params:
         conf=stage_conf("match_seqslam"),
     run:
@@ -141,6 +145,8 @@ rule sad_difference:
     benchmark:
         "results/benchmarks/sad_difference/{dataset}/{reference}/{query}.tsv"
     threads: 4
+    resources:
+        mem_mb=job_mem_mb("sad_difference"),
     params:
         conf=stage_conf("sad_difference"),
     run:
@@ -162,6 +168,8 @@ rule match_sad:
     log:
         "results/logs/match_sad/{dataset}/{reference}/{query}.log",
     threads: 4
+    resources:
+        mem_mb=job_mem_mb("match_sad"),
     params:
         conf=stage_conf("match_sad"),
     run:
@@ -180,6 +188,8 @@ rule match_seqslam_improved:
     benchmark:
         "results/benchmarks/match_seqslam_improved/{dataset}/{reference}/{query}.tsv"
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("match_seqslam_improved"),
     params:
         conf=stage_conf("match_seqslam_improved"),
     run:
@@ -228,6 +238,8 @@ rule bow_vocabulary:
     wildcard_constraints:
         size=r"\d+",
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("bow_vocabulary"),
     params:
         conf=stage_conf("bow_vocabulary"),
     run:
@@ -249,6 +261,8 @@ rule bow_encode:
     log:
         "results/logs/bow_encode/{dataset}/{traverse}/{reference}.log",
     threads: 1
+    resources:
+        mem_mb=job_mem_mb("bow_encode"),
     params:
         conf=stage_conf("bow_encode"),
     run:
@@ -270,6 +284,8 @@ rule match_bow:
         "results/matches/{dataset}/{reference}/{query}/bow.npz",
     log:
         "results/logs/match_bow/{dataset}/{reference}/{query}.log",
+    resources:
+        mem_mb=job_mem_mb("match_bow"),
     params:
         conf=stage_conf("match_bow"),
     run:
@@ -295,6 +311,8 @@ rule verify_bow:
     benchmark:
         "results/benchmarks/verify_bow/{dataset}/{reference}/{query}.tsv"
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("verify_bow"),
     params:
         conf=stage_conf("verify_bow"),
     script:

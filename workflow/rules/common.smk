@@ -16,6 +16,7 @@ try:
     from vprscale.deep.models import WEIGHT_FILES
     from vprscale.log import run_stage
     from vprscale.plan import resolve
+    from vprscale.resources import JobResources
 except ImportError:
     raise WorkflowError(
         f"the vprscale package is not installed in this Python ({sys.executable}): run `make venv` "
@@ -30,6 +31,8 @@ try:
     PLAN = resolve(config, Path(workflow.basedir) / "schemas" / "config.schema.yaml")
 except ConfigError as err:
     raise WorkflowError(str(err)) from None
+
+RESOURCES = JobResources(PLAN)
 
 NEVER = "(?!x)x"  # a regex that matches nothing
 
@@ -52,6 +55,22 @@ def stage_conf(rule, **fixed):
         return method(**{k: v for k, v in values.items() if k in takes})
 
     return conf
+
+
+def job_mem_mb(rule, **fixed):
+    """``resources: mem_mb=`` of a heavy rule: ``RESOURCES.<rule>(...)`` (vprscale.resources)
+    called with the wildcards, ``fixed`` values and threads that it takes, an estimate of the
+    job's peak memory from the plan (frame counts, networks, batch sizes). Snakemake schedules
+    by it (a profile's --resources, a cluster's memory request); it changes nothing computed.
+    """
+    method = getattr(RESOURCES, rule)
+    takes = inspect.signature(method).parameters
+
+    def mem_mb(wildcards, threads):
+        values = {**dict(wildcards.items()), **fixed, "threads": threads}
+        return method(**{k: v for k, v in values.items() if k in takes})
+
+    return mem_mb
 
 
 wildcard_constraints:

@@ -63,6 +63,8 @@ rule curate:
     benchmark:
         "results/benchmarks/curate/{archive}.tsv"
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("curate"),
     params:
         conf=stage_conf("curate"),
     run:
@@ -162,6 +164,8 @@ rule init_model:
         "results/logs/init_model/{model}.log",
     wildcard_constraints:
         model=alternatives(m for m, spec in PLAN.models.items() if not spec.trained),
+    resources:
+        mem_mb=job_mem_mb("init_model"),
     params:
         conf=stage_conf("init_model"),
     script:
@@ -190,6 +194,9 @@ rule train_model:
     wildcard_constraints:
         model=alternatives(m for m, spec in PLAN.models.items() if spec.trained),
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("train_model"),
+        gpu=1,
     params:
         conf=stage_conf("train_model"),
     script:
@@ -209,6 +216,8 @@ rule extract_features:
     benchmark:
         "results/benchmarks/extract_features/{dataset}/{traverse}/{model}.tsv"
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("extract_features"),
     params:
         conf=stage_conf("extract_features"),
     run:

@@ -47,6 +47,8 @@ for name, spec in PLAN.encoders.items():
             wildcard_constraints:
                 model=alternatives(spec.models),
             threads: 2
+            resources:
+                mem_mb=job_mem_mb("fit_encoder", encoder=name),
             params:
                 conf=stage_conf("fit_encoder", encoder=name),
             run:
@@ -71,6 +73,8 @@ for name, spec in PLAN.encoders.items():
         wildcard_constraints:
             model=alternatives(spec.models),
         threads: 1
+        resources:
+            mem_mb=job_mem_mb("encode", encoder=name),
         params:
             conf=stage_conf("encode", encoder=name),
         run:

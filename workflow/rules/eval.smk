@@ -32,6 +32,8 @@ rule evaluate:
         "results/evaluation/{dataset}/{reference}/{query}/{method}.json",
     log:
         "results/logs/evaluate/{dataset}/{reference}/{query}/{method}.log",
+    resources:
+        mem_mb=job_mem_mb("evaluate"),
     params:
         conf=stage_conf("evaluate"),
     run:
@@ -62,6 +64,8 @@ for group, (rows, models) in PLAN.cnn_groups().items():
             "results/logs/evaluate/{dataset}/{reference}/{query}/cnn/{model}.log",
         wildcard_constraints:
             model=alternatives(models),
+        resources:
+            mem_mb=job_mem_mb("evaluate_cnn"),
         params:
             conf=stage_conf("evaluate_cnn"),
         run:
@@ -84,6 +88,8 @@ rule evaluate_sequence:
         "results/evaluation/{dataset}/{reference}/{query}/cnn+seq/{model}/{layer}/{encoder}.json",
     log:
         "results/logs/evaluate/{dataset}/{reference}/{query}/cnn+seq/{model}/{layer}/{encoder}.log",
+    resources:
+        mem_mb=job_mem_mb("evaluate_sequence"),
     params:
         conf=stage_conf("evaluate_sequence"),
     run:
@@ -309,6 +315,8 @@ rule similarity_figure:
         ),
     log:
         "results/logs/similarity_figure/{dataset}/{reference}/{query}.log",
+    resources:
+        mem_mb=job_mem_mb("similarity_figure"),
     params:
         conf=stage_conf("similarity_figure"),
     run:
@@ -343,6 +351,8 @@ rule network_figure:
     log:
         "results/logs/network_figure/{model}.log",
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("network_figure"),
     params:
         conf=stage_conf("network_figure"),
     run:
@@ -374,6 +384,8 @@ rule heatmap_figure:
     log:
         "results/logs/heatmap_figure/{dataset}/{reference}/{query}.log",
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("heatmap_figure"),
     params:
         conf=stage_conf("heatmap_figure"),
     run:

@@ -35,6 +35,8 @@ for group, (rows, models) in PLAN.cnn_groups().items():
         wildcard_constraints:
             model=alternatives(models),
         threads: 2
+        resources:
+            mem_mb=job_mem_mb("match_cnn"),
         params:
             conf=stage_conf("match_cnn"),
         run:
@@ -51,6 +53,8 @@ rule match_sequence:
     log:
         "results/logs/match_sequence/{dataset}/{reference}/{query}/{model}/{layer}/{encoder}.log",
     threads: 2
+    resources:
+        mem_mb=job_mem_mb("match_sequence"),
     params:
         conf=stage_conf("match_sequence"),
     run:

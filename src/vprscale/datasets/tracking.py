@@ -38,6 +38,7 @@ class InputState:
     ground_truth: dict[tuple[str, str, str], str] = field(default_factory=dict)
     summaries: dict[tuple[str, str, str], str] = field(default_factory=dict)
     archives: dict[str, str] = field(default_factory=dict)
+    frames: dict[tuple[str, str], int] = field(default_factory=dict)  # (dataset, traverse)
 
     def archive_fingerprint(self, archive: str) -> str:
         """The fingerprint of a local webcam archive ("" for a generated one)."""
@@ -94,6 +95,7 @@ def _check_local_dataset(name: str, dconf: dict, state: InputState) -> None:
         except (OSError, ValueError) as err:
             raise ConfigError(f"config key datasets.{name}.traverses.{traverse}: {err}") from None
         state.traverses[name, traverse] = indexes[traverse].fingerprint
+        state.frames[name, traverse] = len(indexes[traverse])
     for reference, query in pairs:
         try:
             truth = ds.ground_truth(reference, query, indexes[reference], indexes[query])
