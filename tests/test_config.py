@@ -114,5 +114,10 @@ def test_every_shipped_config_resolves(name, monkeypatch):
     if "../shared/data" in text and not (REPO.parent / "shared" / "data").is_dir():
         pytest.skip("needs ../shared/data beside the repository")
     monkeypatch.chdir(REPO)
+    if name == "paper.yaml":  # its local copies are placeholders until set (data/...): the plan
+        # names them all; tests/test_profiles.py resolves it over a fake layout of them
+        with pytest.raises(ConfigError, match=r"3 local folders are missing(.|\n)*webcams.sped"):
+            resolve(yaml.safe_load(text))
+        return
     plan = resolve(yaml.safe_load(text))
     assert plan.pairs
