@@ -14,6 +14,10 @@ Laid out as torchvision's classification reference:
 - :mod:`~vprscale.deep.train.conf`: ``DEFAULT_TRAIN_CONF``, ``merge_conf``, ``RESULT_KEYS``;
 - :mod:`~vprscale.deep.train.data`: the dataset over a store split, samplers and loaders;
 - :mod:`~vprscale.deep.train.engine`: ``train_one_epoch``, ``evaluate``, ``build_optimizer``;
+- :mod:`~vprscale.deep.train.losses`: the objective, ``train.loss``: the paper's ``softmax``, or
+  ``supcon`` (not the paper's, for models of their own name) over conv place descriptors, with
+  batches of whole places (``data.PlaceBatchSampler``), no val loss or top-1 (NaN; the held-out
+  places judge it);
 - :mod:`~vprscale.deep.train.distributed`: process group, seeds, RNG states;
 - :mod:`~vprscale.deep.train.checkpoint`: checkpoints, the model file, ``resolve_resume``;
 - :mod:`~vprscale.deep.train.outputs`: ``history.csv``, ``curves.png``, ``config.yaml``;
@@ -138,6 +142,7 @@ from vprscale.deep.train.conf import (
     resume_conflicts,
 )
 from vprscale.deep.train.data import (
+    PlaceBatchSampler,
     ShardSampler,
     StoreDataset,
     StreamBatchSampler,
@@ -154,6 +159,7 @@ from vprscale.deep.train.distributed import (
     unwrap,
 )
 from vprscale.deep.train.engine import EpochStats, build_optimizer, evaluate, train_one_epoch
+from vprscale.deep.train.losses import LOSSES, PlaceDescriptor, SupConLoss, build_objective
 from vprscale.deep.train.outputs import (
     HISTORY_COLUMNS,
     RankLog,
@@ -177,9 +183,14 @@ __all__ = [
     "RESULT_KEYS",
     "DistInfo",
     "EpochStats",
+    "LOSSES",
+    "PlaceBatchSampler",
+    "PlaceDescriptor",
     "ShardSampler",
     "StoreDataset",
     "StreamBatchSampler",
+    "SupConLoss",
+    "build_objective",
     "build_optimizer",
     "evaluate",
     "logger",
@@ -457,17 +468,27 @@ def _setup(conf, model, store, out, env: DistInfo, ckpt: dict | None) -> TrainSt
     if conf["channels_last"]:
         module.to(memory_format=torch.channels_last)
     optimizer = build_optimizer(module, conf)
+    objective, criterion = build_objective(conf, module)
+    if conf["loss"] != "softmax":
+        log.info(
+            "loss %s over %s descriptors: %d places x %d images per batch, temperature %g",
+            conf["loss"],
+            conf["supcon"]["layer"],
+            conf["batch_size"] // conf["supcon"]["images_per_place"],
+            conf["supcon"]["images_per_place"],
+            conf["supcon"]["temperature"],
+        )
     state = TrainState(
         conf=dict(conf),
         env=env,
         out=out,
         store=store,
         module=module,
-        model=model,
+        model=objective if objective is not module else model,
         optimizer=optimizer,
         scheduler=torch.optim.lr_scheduler.StepLR(optimizer, conf["lr_step"], conf["gamma"]),
         scaler=torch.amp.GradScaler("cuda") if amp_dtype == torch.float16 else None,
-        criterion=nn.CrossEntropyLoss(),
+        criterion=criterion,
         amp_dtype=amp_dtype,
         log=log,
         git=git,
@@ -483,9 +504,9 @@ def _setup(conf, model, store, out, env: DistInfo, ckpt: dict | None) -> TrainSt
         )
         if env.is_main:  # the history as of the checkpoint (later rows will be redone)
             write_history(out / "history.csv", state.history)
-    if world > 1:
+    if world > 1:  # the objective's module: the network, or its descriptor (supcon)
         state.model = nn.parallel.DistributedDataParallel(
-            module, device_ids=[device.index] if device.type == "cuda" else None
+            objective, device_ids=[device.index] if device.type == "cuda" else None
         )
     return state
 
@@ -498,6 +519,7 @@ def _loop(state: TrainState, sampler: StreamBatchSampler, train_loader, val_load
     conf, env = state.conf, state.env
     iterations = conf["iterations"]
     on_step = MidEpochCheckpoints(state, sampler)
+    classifies = conf["loss"] == "softmax"
     progress = tqdm(
         total=iterations, initial=state.iteration, desc="train", unit="it", disable=not env.is_main
     )
@@ -521,18 +543,23 @@ def _loop(state: TrainState, sampler: StreamBatchSampler, train_loader, val_load
                 stats=stats,
                 on_step=on_step,
                 progress=progress,
-                num_classes=state.store.n_classes,
+                num_classes=state.store.n_classes if classifies else None,
+                top1=classifies,
             )
             state.iteration = result["iteration"]
             state.seconds += result["seconds"]
             state.images += result["images"]
-            val = evaluate(
-                state.model,
-                state.criterion,
-                val_loader,
-                env.device,
-                amp_dtype=state.amp_dtype,
-                channels_last=conf["channels_last"],
+            val = (
+                evaluate(
+                    state.model,
+                    state.criterion,
+                    val_loader,
+                    env.device,
+                    amp_dtype=state.amp_dtype,
+                    channels_last=conf["channels_last"],
+                )
+                if classifies  # supcon: no class scores; the held-out places judge it
+                else {"loss": math.nan, "top1": math.nan}
             )
             row = {
                 "iteration": state.iteration,

@@ -59,6 +59,13 @@ DEFAULT_TRAIN_CONF: dict[str, Any] = {
     # weights, the random-init control) is never selected. "places" needs held-out places.
     "select": "last",
     "select_conditions": [],
+    # The objective: "softmax" (the paper's: fc8 logits, cross-entropy over the store's cameras)
+    # or "supcon" (not the paper's, for a model of its own name: the supervised contrastive loss
+    # over conv place descriptors, vprscale.deep.train.losses), with its settings: temperature,
+    # images of each camera in a batch (batch_size must be a multiple), and the conv layer whose
+    # pyramid-pooled descriptor it trains (the layers after it keep their initial weights).
+    "loss": "softmax",
+    "supcon": {"temperature": 0.1, "images_per_place": 2, "layer": "conv5"},
 }
 
 # Keys a resumed run must share with its checkpoint (they change the weights or the history).
@@ -78,9 +85,12 @@ RESULT_KEYS = (
     "photometric",
     "select",
     "select_conditions",
+    "loss",
+    "supcon",
 )
 SELECT_MODES = ("last", "places")
 PHOTOMETRIC_KEYS = ("gamma", "contrast", "brightness", "colour")
+SUPCON_KEYS = ("temperature", "images_per_place", "layer")
 
 AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 
@@ -147,7 +157,40 @@ def merge_conf(conf: Mapping[str, Any] | None = None) -> dict:
             f"{conditions!r}"
         )
     c["select_conditions"] = list(conditions)
+    c["supcon"] = _supcon_conf(c)
     return c
+
+
+def _supcon_conf(c: Mapping[str, Any]) -> dict:
+    from vprscale.deep.train.losses import LOSSES
+
+    if c["loss"] not in LOSSES:
+        raise ValueError(f"train.loss must be one of {', '.join(LOSSES)}, got {c['loss']!r}")
+    sc = c["supcon"]
+    if not isinstance(sc, Mapping):
+        raise ValueError(f"train.supcon must be a mapping, got {sc!r}")
+    unknown = sorted(set(sc) - set(SUPCON_KEYS))
+    if unknown:
+        raise ValueError(
+            f"train.supcon: unknown key {', '.join(unknown)} (expected {', '.join(SUPCON_KEYS)})"
+        )
+    merged = {**DEFAULT_TRAIN_CONF["supcon"], **sc}
+    merged["temperature"] = as_float(merged["temperature"], "train.supcon.temperature")
+    if not (math.isfinite(merged["temperature"]) and merged["temperature"] > 0):
+        raise ValueError(
+            f"train.supcon.temperature must be positive, got {merged['temperature']!r}"
+        )
+    k = merged["images_per_place"] = as_int(
+        merged["images_per_place"], "train.supcon.images_per_place", 2
+    )
+    if not isinstance(merged["layer"], str) or not merged["layer"]:
+        raise ValueError(f"train.supcon.layer must be a layer name, got {merged['layer']!r}")
+    if c["loss"] == "supcon" and c["batch_size"] % k:
+        raise ValueError(
+            f"train.batch_size {c['batch_size']} must be a multiple of "
+            f"train.supcon.images_per_place {k} (a batch holds whole places)"
+        )
+    return merged
 
 
 def resume_conflicts(saved: Mapping[str, Any], conf: Mapping[str, Any]) -> list[str]:

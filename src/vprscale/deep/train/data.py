@@ -133,6 +133,78 @@ class StreamBatchSampler(DistributedSampler):
         return self.epoch_range(self.epoch)[1] - self.start_iteration
 
 
+class PlaceBatchSampler(StreamBatchSampler):
+    """The training stream of ``train.loss: supcon``: every global batch holds
+    ``batch_size / images_per_place`` distinct cameras (classes), ``images_per_place`` train
+    images of each, drawn from ``(seed, iteration)`` alone, so any iteration's batch is known
+    without replaying the stream (resuming, any world size). Images of a camera are drawn
+    without replacement while it has enough, and cameras without replacement while there are
+    enough (else with). Stream positions (each sample's augmentation draws) run
+    ``iteration * batch_size ...`` as in the parent; under DDP rank r takes the places
+    r, r + world, ... whole, so that every positive pair lies on one rank.
+    """
+
+    def __init__(
+        self,
+        labels: np.ndarray,
+        batch_size: int,
+        images_per_place: int,
+        seed: int,
+        iterations_per_epoch: int,
+        total_iterations: int,
+        num_replicas: int = 1,
+        rank: int = 0,
+    ):
+        labels = np.asarray(labels, dtype=np.int64)
+        super().__init__(
+            len(labels),
+            batch_size,
+            seed,
+            iterations_per_epoch,
+            total_iterations,
+            num_replicas,
+            rank,
+        )
+        k = int(images_per_place)
+        if k < 2 or batch_size % k:
+            raise ValueError(
+                f"batch_size {batch_size} must be a multiple of images_per_place {k} (at least 2)"
+            )
+        self.images_per_place = k
+        self.places_per_batch = batch_size // k
+        if self.places_per_batch < num_replicas:
+            raise ValueError(
+                f"{self.places_per_batch} places per batch cannot be split over "
+                f"{num_replicas} ranks"
+            )
+        self.by_class = [np.flatnonzero(labels == c) for c in range(int(labels.max()) + 1)]
+        self.classes = np.array([c for c, items in enumerate(self.by_class) if len(items) >= 1])
+        if len(self.classes) < 2:
+            raise ValueError("supcon needs at least 2 classes with train images")
+
+    def global_batch(self, iteration: int) -> list[tuple[int, int]]:
+        """The whole batch of ``iteration``: ``(item, position)`` place by place."""
+        rng = np.random.default_rng([self.seed, 2_000_003, iteration])
+        p, k = self.places_per_batch, self.images_per_place
+        places = rng.choice(self.classes, size=p, replace=p > len(self.classes))
+        first = iteration * self.batch_size
+        batch = []
+        for j, c in enumerate(places):
+            items = self.by_class[c]
+            picks = rng.choice(items, size=k, replace=k > len(items))
+            batch += [(int(i), first + j * k + m) for m, i in enumerate(picks)]
+        return batch
+
+    def rank_batch(self, iteration: int) -> list[tuple[int, int]]:
+        k = self.images_per_place
+        batch = self.global_batch(iteration)
+        return [
+            pair
+            for j in range(self.rank, self.places_per_batch, self.num_replicas)
+            for pair in batch[j * k : (j + 1) * k]
+        ]
+
+
 class ShardSampler(Sampler):
     """Every ``num_replicas``-th index from ``rank`` (no padding): validation shards whose union
     is the split exactly once."""
@@ -196,15 +268,27 @@ def build_loaders(
     """This rank's training stream (its sampler and loader) and validation shard loader."""
     train_ds = StoreDataset(store, "train", train_transform, conf["seed"])
     val_ds = StoreDataset(store, "val", val_transform, conf["seed"])
-    sampler = StreamBatchSampler(
-        len(train_ds),
-        conf["batch_size"],
-        conf["seed"],
-        conf["val_every"],
-        conf["iterations"],
-        world,
-        rank,
-    )
+    if conf.get("loss", "softmax") == "supcon":
+        sampler = PlaceBatchSampler(
+            np.array([item.class_index for item in train_ds.items]),
+            conf["batch_size"],
+            conf["supcon"]["images_per_place"],
+            conf["seed"],
+            conf["val_every"],
+            conf["iterations"],
+            world,
+            rank,
+        )
+    else:
+        sampler = StreamBatchSampler(
+            len(train_ds),
+            conf["batch_size"],
+            conf["seed"],
+            conf["val_every"],
+            conf["iterations"],
+            world,
+            rank,
+        )
     train_loader = make_loader(train_ds, sampler, num_workers, pin_memory, seed=conf["seed"])
     val_loader = make_loader(
         val_ds,

@@ -52,10 +52,14 @@ class EpochStats:
             t.to(device) for t in (self.loss_sum, self.correct, self.count)
         )
 
-    def add(self, mean_loss: torch.Tensor, logits: torch.Tensor, targets: torch.Tensor) -> None:
+    def add(
+        self, mean_loss: torch.Tensor, logits: torch.Tensor | None, targets: torch.Tensor
+    ) -> None:
+        """Add a batch; ``logits`` None (an objective without class scores) counts no top-1."""
         n = targets.shape[0]
         self.loss_sum += mean_loss.detach().double() * n
-        self.correct += (logits.detach().argmax(1) == targets).sum()
+        if logits is not None:
+            self.correct += (logits.detach().argmax(1) == targets).sum()
         self.count += n
 
     def reduced(self) -> dict:
@@ -96,6 +100,7 @@ def train_one_epoch(
     on_step: Callable[[int, EpochStats], None] | None = None,
     progress=None,
     num_classes: int | None = None,
+    top1: bool = True,
 ) -> dict:
     """One pass over ``loader`` (one SGD step per batch; ``scheduler.step()`` after each).
 
@@ -105,10 +110,12 @@ def train_one_epoch(
     ``amp_dtype`` autocasts the forward pass (CUDA); ``scaler`` scales fp16 losses.
     ``on_step(iteration, stats)`` is called after each step with the number of iterations done;
     ``stats`` carries partial sums of an interrupted epoch in. ``num_classes`` checks the model's
-    output width on the first batch. Returns ``{"loss", "top1"}`` over the whole epoch (all
-    ranks, including carried-in sums), ``lr`` (the weights' lr of the last step), ``iteration``
-    (iterations done at the end), and this call's global ``images``, ``seconds`` (wall clock of
-    the loop including data loading, excluding ``on_step``) and ``images_per_s``.
+    output width on the first batch. ``top1`` False: the model's outputs are no class scores
+    (``train.loss: supcon``'s descriptors), and the returned ``top1`` is NaN. Returns
+    ``{"loss", "top1"}`` over the whole epoch (all ranks, including carried-in sums), ``lr``
+    (the weights' lr of the last step), ``iteration`` (iterations done at the end), and this
+    call's global ``images``, ``seconds`` (wall clock of the loop including data loading,
+    excluding ``on_step``) and ``images_per_s``.
     """
     model.train()
     stats = stats if stats is not None else EpochStats(device)
@@ -140,7 +147,7 @@ def train_one_epoch(
             optimizer.step()
         lr = optimizer.param_groups[0]["lr"]
         scheduler.step()
-        stats.add(loss, logits, targets)
+        stats.add(loss, logits if top1 else None, targets)
         iteration += 1
         images_seen += n
         if progress is not None:
@@ -162,7 +169,7 @@ def train_one_epoch(
     count = max(sums["count"], 1)
     return {
         "loss": sums["loss_sum"] / count if sums["count"] else math.nan,
-        "top1": sums["correct"] / count if sums["count"] else math.nan,
+        "top1": sums["correct"] / count if sums["count"] and top1 else math.nan,
         "lr": lr,
         "iteration": iteration,
         "images": images_total,

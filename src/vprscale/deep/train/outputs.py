@@ -134,7 +134,11 @@ def plot_curves(
         ax.set_xlabel("iteration")
         ax.set_ylabel(label)
         ax.grid(alpha=0.3)
-        ax.legend()
+        if ax.get_lines():
+            ax.legend()
+        else:  # no class scores (train.loss supcon): say so rather than draw an empty panel
+            ax.text(0.5, 0.5, f"no {label} (loss without class scores)", ha="center",
+                    va="center", transform=ax.transAxes, color="0.4")  # fmt: skip
         if key == "top1":
             ax.set_ylim(-0.02, 1.02)
     if places:
