@@ -346,10 +346,16 @@ class Plan:
             "results/figures/scaling.png",
         ]
 
+    def report_targets(self) -> list[str]:
+        """The report's landing text of each dataset (what was run, the headline table), which
+        ``workflow/report/workflow.rst`` includes."""
+        return [f"results/report/{d}.rst" for d in self.datasets]
+
     def final_targets(self) -> list[str]:
         return (
             self.table_targets()
             + self.figure_targets()
+            + self.report_targets()
             + self.dataset_targets()
             + self.curated_targets()
             + self.scaling_targets()
@@ -643,6 +649,48 @@ class Plan:
 
     def pivot_table(self, dataset: str) -> dict:
         return {"dataset": dataset, "metric": self._figures("layers")["metric"]}
+
+    def report_landing(self, dataset: str) -> dict:
+        """What was run on ``dataset``, for the report's landing text (``vprscale.eval.landing``):
+        where the dataset comes from and its pairs, the methods, encoders and sequence runs,
+        every cnn model with its network, weights and role, and the evaluation settings;
+        ``metric``: the headline's value."""
+        d = self.datasets[dataset]
+        if d["root"]:
+            source = f"local folder {d['root']}"
+        elif d["kind"] == "synthetic_route":
+            source = "generated offline"
+        else:
+            source = f"downloaded to resources/datasets/{dataset}"
+        models = [
+            {
+                "name": m,
+                "network": self.models[m].network,
+                "weights": self.weights[m],
+                "control": self.weights[m] == "random-init",
+                "layers": list(dict.fromkeys(layer for layer, _ in self.model_rows[m])),
+            }
+            for m in self.cnn_models
+        ]
+        ev = self.evaluation
+        return {
+            "run": {
+                "dataset": {
+                    "name": dataset,
+                    "kind": d["kind"],
+                    "source": source,
+                    "pairs": [[ref, q] for ds, ref, q in self.pairs if ds == dataset],
+                },
+                "methods": list(self.methods),
+                "encoders": list(self.encoders),
+                "sequence": [
+                    f"{r['model']} {r['layer']}/{r['encoder']}" for r in self.sequence_runs
+                ],
+                "models": models,
+                "evaluation": {k: ev.get(k) for k in ("recall_ks", "bootstrap", "ci")},
+            },
+            "metric": self._figures("layers")["metric"],
+        }
 
     def layer_figure(self, dataset: str) -> dict:
         conf = self._figures("layers")

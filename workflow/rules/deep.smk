@@ -103,13 +103,13 @@ rule scaling_table:
         md=report(
             "results/tables/scaling.md",
             caption="../report/scaling.rst",
-            category="Scaling",
+            category="Scaling study",
             labels={"format": "Markdown"},
         ),
         figure=report(
             "results/figures/scaling.png",
             caption="../report/scaling.rst",
-            category="Scaling",
+            category="Scaling study",
             labels={"format": "figure"},
         ),
     log:
@@ -180,8 +180,9 @@ rule train_model:
         curves=report(
             "results/models/{model}/curves.png",
             caption="../report/curves.rst",
-            category="Training",
-            labels={"model": "{model}"},
+            category="Networks · filters, patches, training",
+            subcategory="{model}",
+            labels={"model": "{model}", "figure": "training curves"},
         ),
     log:
         "results/logs/train_model/{model}.log",

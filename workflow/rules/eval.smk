@@ -104,22 +104,22 @@ rule dataset_table:
         table=report(
             "results/tables/{dataset}.csv",
             caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="1 AUC table, every row",
             labels={"dataset": "{dataset}", "format": "CSV"},
         ),
         markdown=report(
             "results/tables/{dataset}.md",
             caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="1 AUC table, every row",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
         html=report(
             "results/tables/{dataset}.html",
             caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="1 AUC table, every row",
             labels={"dataset": "{dataset}", "format": "HTML"},
         ),
     log:
@@ -144,8 +144,8 @@ rule auc_table:
         report(
             "results/tables/auc.csv",
             caption="../report/auc.rst",
-            category="Tables",
-            subcategory="all datasets",
+            category="Tables · all datasets",
+            subcategory="auc.csv",
             labels={"dataset": "all", "format": "CSV"},
         ),
     log:
@@ -165,15 +165,15 @@ rule encoder_table:
         markdown=report(
             "results/tables/encoders/{dataset}.md",
             caption="../report/encoders.rst",
-            category="Encoders",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="3 encoders (Figure 5)",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
         figure=report(
             "results/figures/{dataset}/encoders.png",
             caption="../report/encoders.rst",
-            category="Encoders",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="3 encoders (Figure 5)",
             labels={"dataset": "{dataset}", "format": "figure"},
         ),
     log:
@@ -198,8 +198,8 @@ rule pr_figure:
         report(
             "results/figures/{dataset}/{reference}/{query}/pr.png",
             caption="../report/pr.rst",
-            category="Precision-recall",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="4 precision-recall",
             labels={
                 "dataset": "{dataset}",
                 "reference": "{reference}",
@@ -223,8 +223,8 @@ rule layer_figure:
         png=report(
             "results/figures/{dataset}/layers.png",
             caption="../report/layers.rst",
-            category="Per-layer AUC",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="2 per-layer AUC (Figures 7-10)",
             labels={"dataset": "{dataset}", "format": "PNG"},
         ),
         svg="results/figures/{dataset}/layers.svg",
@@ -245,15 +245,15 @@ rule pivot_table:
         markdown=report(
             "results/tables/layers/{dataset}.md",
             caption="../report/pivot.rst",
-            category="Per-layer AUC",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="2 per-layer AUC, layers x networks",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
         html=report(
             "results/tables/layers/{dataset}.html",
             caption="../report/pivot.rst",
-            category="Per-layer AUC",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="2 per-layer AUC, layers x networks",
             labels={"dataset": "{dataset}", "format": "HTML"},
         ),
     log:
@@ -273,15 +273,15 @@ rule summary:
         figure=report(
             "results/figures/{dataset}/summary.png",
             caption="../report/summary.rst",
-            category="Summary",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="1 summary, best of each family",
             labels={"dataset": "{dataset}", "format": "figure"},
         ),
         markdown=report(
             "results/tables/summary/{dataset}.md",
             caption="../report/summary.rst",
-            category="Summary",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="4 summary, best of each family",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
     log:
@@ -299,8 +299,8 @@ rule similarity_figure:
         report(
             "results/figures/{dataset}/{reference}/{query}/similarity.png",
             caption="../report/similarity.rst",
-            category="Similarity matrices",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="5 similarity matrices",
             labels={
                 "dataset": "{dataset}",
                 "reference": "{reference}",
@@ -329,14 +329,14 @@ rule network_figure:
         filters=report(
             "results/figures/models/{model}/filters.png",
             caption="../report/internals.rst",
-            category="Network internals",
+            category="Networks · filters, patches, training",
             subcategory="{model}",
             labels={"model": "{model}", "figure": "conv1 filters"},
         ),
         patches=report(
             "results/figures/models/{model}/patches.png",
             caption="../report/internals.rst",
-            category="Network internals",
+            category="Networks · filters, patches, training",
             subcategory="{model}",
             labels={"model": "{model}", "figure": "top patches"},
         ),
@@ -363,8 +363,8 @@ rule heatmap_figure:
         report(
             "results/figures/{dataset}/{reference}/{query}/heatmaps.png",
             caption="../report/heatmaps.rst",
-            category="Feature heat maps",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="6 feature heat maps (Figure 1b)",
             labels={
                 "dataset": "{dataset}",
                 "reference": "{reference}",

@@ -11,6 +11,28 @@ from vprscale.io import save_text
 LAST_RUN = Path("results/.last_run.yaml")
 
 
+# the report's landing text of a dataset: what was run and the headline table (included by
+# workflow/report/workflow.rst, so that the report opens on the results)
+rule report_landing:
+    input:
+        table="results/tables/{dataset}.csv",
+    output:
+        rst="results/report/{dataset}.rst",
+    log:
+        "results/logs/report_landing/{dataset}.log",
+    params:
+        conf=stage_conf("report_landing"),
+    run:
+        run_stage(
+            "vprscale.eval.landing.report_landing",
+            input,
+            output,
+            params,
+            log,
+            threads,
+        )
+
+
 def _relative(path):
     path, here = Path(path), Path.cwd()
     return str(path.relative_to(here) if path.is_relative_to(here) else path)
@@ -70,7 +92,9 @@ def check_report_inputs():
     if report_file is None:
         return
     missing = [
-        f for f in PLAN.table_targets() + PLAN.figure_targets() if not Path(f).exists()
+        f
+        for f in PLAN.table_targets() + PLAN.figure_targets() + PLAN.report_targets()
+        if not Path(f).exists()
     ]
     if not missing:
         others = PLAN.table_mismatches()
@@ -121,11 +145,16 @@ def print_run_summary():
     ]
     if not tables:
         return
+    command = shlex.join(
+        ["snakemake", "--report", "results/report.html", *_config_args()]
+    )
     print(
-        "\nSummary (auc [95% interval]; results/tables/summary/ has every family's best row):\n"
+        "\nSummary: each pair's best row, its weights, auc [95% interval] "
+        "(results/tables/summary/ has every family's best row):\n"
         + terminal_summary(tables)
-        + "\nTables: results/tables/ (auc.csv, <dataset>.md, layers/, summary/); figures: "
-        "results/figures/; report: snakemake --report report.html",
+        + "\nTables: results/tables/ (auc.csv, <dataset>.csv/.md, layers/, summary/); "
+        "figures: results/figures/\n"
+        f"Report (one HTML file, opens on what was run and the headline tables): {command}",
         file=sys.stderr,
     )
 

@@ -7,3 +7,9 @@
 # new Snakemake for each such job instead (about 2 s each): the results are the same, the run is
 # slower.
 force-use-threads: true
+
+# The report's two files, which only `snakemake --report` reads: with them the report opens on
+# its results page (workflow/report/workflow.rst: what was run, the headline tables) instead of
+# the rule graph, which stays under "Workflow", and that page uses the window's width.
+report-metadata: ../../report/metadata.yaml
+report-stylesheet: ../../report/report.css
