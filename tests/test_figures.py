@@ -176,8 +176,33 @@ def test_summary_takes_each_familys_best_row_and_keeps_controls_apart(tmp_path):
     assert "CNN trained: cnn amosnet conv5/holistic [tr:amos]" in md
     text = terminal_summary([table, tmp_path / "missing.csv"])
     assert text.splitlines()[0] == "d:"
-    assert "day -> night: best cnn amosnet conv5/holistic [tr:amos] 0.990 [0.940, 1.040]" in text
+    night = "day -> night: best cnn amosnet conv5/holistic, weights tr:amos (trained) 0.990 [0.940,"
+    assert night in text
     assert "CNN trained 0.990 vs control 0.150" in text
+    assert "day -> dusk: best sad 0.950 [0.900, 1.000]" in text
+
+
+def test_terminal_summary_names_a_control_that_is_best_as_one(tmp_path):
+    """A random-init row that beats every other row of its pair is shown, but labelled as the
+    control it is (never as if it were a trained network)."""
+    from vprscale.eval.summary import terminal_summary
+
+    rows = [
+        _row("night", "sad", auc=0.10),
+        _row("night", "cnn", "amosnet", "conv3", "none", "trained:amos", 0.20),
+        _row("night", "cnn", "amosnet", "conv3", "none", "random-init", 0.40),
+    ]
+    table = tmp_path / "d.csv"
+    with open(table, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, list(rows[0]))
+        writer.writeheader()
+        writer.writerows(rows)
+    lines = terminal_summary([table]).splitlines()
+    assert lines == [
+        "d:",
+        "  day -> night: best cnn amosnet conv3/none, weights random (random-init control) "
+        "0.400 [0.350, 0.450]; CNN trained 0.200 vs control 0.400",
+    ]
 
 
 def test_similarity_figure_scores_each_panel_against_the_ground_truth(tmp_path):

@@ -57,6 +57,20 @@ def row_label(row: dict) -> str:
     return f"{label} [{short_weights(row.get('weights', ''))}]"
 
 
+def labelled_row(row: dict) -> str:
+    """A row's label with its weights and what they are, for text a reader meets first (the
+    terminal summary, the report's headline): ``cnn amosnet conv5/none, weights
+    tr:synthetic_amos (trained)``, ``..., weights random (random-init control)``; a method
+    without weights is its name."""
+    if not row.get("network"):
+        return row["method"]
+    role = "random-init control" if is_control(row.get("weights", "")) else "trained"
+    return (
+        f"{row['method']} {row['network']} {row['layer']}/{row['encoder']}, "
+        f"weights {short_weights(row.get('weights', ''))} ({role})"
+    )
+
+
 def best_rows(rows: list[dict], metric: str = "auc") -> dict:
     """``{(reference, query): {family: row}}``: each family's best row on each pair."""
     out: dict = {}
@@ -154,8 +168,9 @@ def summary(conf: dict, inputs: dict, output: dict) -> dict:
 
 
 def terminal_summary(tables: list[str | Path], metric: str = "auc") -> str:
-    """The end-of-run lines: for each dataset table and pair, the best row overall, with its
-    value and interval, and the best trained CNN beside the best control."""
+    """The end-of-run lines, one per pair of each dataset table: the best row overall with its
+    weights (a random-init control is named as one), its value and interval, and the best
+    trained CNN beside the best control."""
     lines = []
     for path in tables:
         path = Path(path)
@@ -166,7 +181,7 @@ def terminal_summary(tables: list[str | Path], metric: str = "auc") -> str:
         lines.append(f"{path.stem}:")
         for (reference, query), per in best_rows(rows, metric).items():
             top = max(per.values(), key=lambda r: number(r[metric]))
-            text = f"  {reference} -> {query}: best {row_label(top)} {_cell(top, metric)}"
+            text = f"  {reference} -> {query}: best {labelled_row(top)} {_cell(top, metric)}"
             if "CNN trained" in per and "CNN control" in per:
                 text += (
                     f"; CNN trained {number(per['CNN trained'][metric]):.3f} vs "
