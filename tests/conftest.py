@@ -1,4 +1,5 @@
-"""Shared test fixtures: paths to the repository and to the real data in ../shared/data."""
+"""Shared test fixtures: paths to the repository and to the real data in ../shared/data, and a
+headless Chromium for the report tests."""
 
 from pathlib import Path
 
@@ -41,3 +42,19 @@ def write_images(folder: Path, n: int, size=(32, 24), suffix=".png", name="img{}
         write_image(path, rng.integers(0, 255, (size[1], size[0], 3), dtype=np.uint8))
         paths.append(path)
     return paths
+
+
+@pytest.fixture(scope="session")
+def chromium() -> str:
+    """Debian's headless Chromium, installed with apt-get when missing. Skipped with the reason
+    when it cannot be installed (not root, no apt); in CI (``CI`` set) that is a failure."""
+    import os
+
+    from report_browser import ensure_chromium
+
+    path, reason = ensure_chromium()
+    if path is None:
+        if os.environ.get("CI"):
+            pytest.fail(f"the browser tests must run in CI: {reason}")
+        pytest.skip(reason)
+    return path

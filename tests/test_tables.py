@@ -351,9 +351,17 @@ def decode(data_uri: str) -> str:
     return base64.b64decode(data_uri.rpartition("base64,")[2]).decode()
 
 
-def test_report_of_the_run_config_has_the_markdown_tables_and_the_description(two_runs):
+@pytest.fixture(scope="module")
+def beta_report(two_runs) -> Path:
+    """The report of the second config's run (dataset beta)."""
     snakemake(two_runs, "--report", "results/report.html", "--configfile", str(two_runs / "b.yaml"))
-    report = two_runs / "results" / "report.html"
+    return two_runs / "results" / "report.html"
+
+
+def test_report_of_the_run_config_has_the_markdown_tables_and_the_description(
+    two_runs, beta_report
+):
+    report = beta_report
     results = embedded_results(report)
     assert {"results/tables/auc.csv", "results/tables/beta.md", "results/tables/beta.html"} <= set(
         results
@@ -368,6 +376,44 @@ def test_report_of_the_run_config_has_the_markdown_tables_and_the_description(tw
     with zipfile.ZipFile(two_runs / "results" / "report.zip") as zf:
         mds = [n for n in zf.namelist() if n.endswith("alpha.md")]
         assert mds and "| R@1 | R@20 | R@100P |" in zf.read(mds[0]).decode()
+
+
+def test_report_opens_on_the_results_and_shows_its_figures_in_a_browser(
+    beta_report, chromium, tmp_path
+):
+    """Issue 15.2: one self-contained file that opens on what was run and the headline table
+    (not the rule graph), every figure decoded by the browser, nothing outside the file."""
+    from PIL import Image
+    from report_browser import browser_check, outside_references, problems, screenshot
+
+    html = beta_report.read_text()
+    assert outside_references(html) == []
+    results = embedded_results(beta_report)
+    for path, record in results.items():  # every caption names its AUC definition, or none
+        caption = " ".join(record["caption"].split())
+        assert "recall over all queries" in caption or "no auc" in caption.lower(), path
+    categories = json.loads(re.search(r"var categories = (\{.*?\});\n", html).group(1))
+    assert sorted(categories) == ["Figures · beta", "Tables · all datasets", "Tables · beta"]
+    assert sorted(categories["Figures · beta"]) == [
+        "1 summary, best of each family",
+        "4 precision-recall",
+        "5 similarity matrices",
+    ]
+    check = browser_check(chromium, beta_report, tmp_path)
+    assert problems(check) == []
+    headings = check["headings"]
+    assert headings.index("What was run on beta") < headings.index("Headline: beta"), headings
+    assert not check["rulegraph_visible"]
+    assert set(check["figures"]) == {
+        "results/figures/beta/summary.png",
+        "results/figures/beta/day/night/pr.png",
+        "results/figures/beta/day/night/similarity.png",
+    }
+    assert check["viewer"]["width"] > 100  # a figure shown through the report's own viewer
+    shot = screenshot(chromium, beta_report, tmp_path / "report.png")
+    with Image.open(shot) as img:
+        assert img.size == (1400, 1000)
+        assert len(img.convert("RGB").getcolors(maxcolors=1 << 20)) > 50  # not a blank page
 
 
 def test_report_without_the_run_configfile_stops_naming_it(two_runs):
@@ -413,6 +459,13 @@ def test_rows_that_leave_a_table_are_named(two_runs):
     assert "method='seqslam_improved'" in out
     assert "1 row(s) of the previous results/tables/auc.csv are not in it any more" in out
     assert {r["method"] for r in read_csv(tables / "beta.csv")[1]} == {"sad"}
+    # the end of the run: a line per pair, and where the tables and the report are
+    summary = out[out.index("\nSummary: ") :]
+    assert re.search(
+        r"\nbeta:\n  day -> night: best sad \d\.\d{3} \[\d\.\d{3}, \d\.\d{3}\]\n", summary
+    )
+    assert "Tables: results/tables/" in summary
+    assert "snakemake --report results/report.html --configfile b.yaml" in summary
 
 
 def test_auc_is_not_a_dataset_name(tmp_path):
