@@ -53,6 +53,7 @@ def downstream(dataset, *pairs):
     return {
         ("dataset_table", (dataset,)),
         ("summary", (dataset,)),
+        ("report_landing", (dataset,)),
         ("auc_table", ()),
         ("all", ()),
         *(("pr_figure", (dataset, ref, query)) for ref, query in pairs),
