@@ -110,22 +110,22 @@ rule dataset_table:
         table=report(
             "results/tables/{dataset}.csv",
             caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="1 AUC table, every row",
             labels={"dataset": "{dataset}", "format": "CSV"},
         ),
         markdown=report(
             "results/tables/{dataset}.md",
             caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="1 AUC table, every row",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
         html=report(
             "results/tables/{dataset}.html",
             caption="../report/dataset_table.rst",
-            category="Tables",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="1 AUC table, every row",
             labels={"dataset": "{dataset}", "format": "HTML"},
         ),
     log:
@@ -150,8 +150,8 @@ rule auc_table:
         report(
             "results/tables/auc.csv",
             caption="../report/auc.rst",
-            category="Tables",
-            subcategory="all datasets",
+            category="Tables · all datasets",
+            subcategory="auc.csv",
             labels={"dataset": "all", "format": "CSV"},
         ),
     log:
@@ -171,15 +171,15 @@ rule encoder_table:
         markdown=report(
             "results/tables/encoders/{dataset}.md",
             caption="../report/encoders.rst",
-            category="Encoders",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="3 encoders (Figure 5)",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
         figure=report(
             "results/figures/{dataset}/encoders.png",
             caption="../report/encoders.rst",
-            category="Encoders",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="3 encoders (Figure 5)",
             labels={"dataset": "{dataset}", "format": "figure"},
         ),
     log:
@@ -204,8 +204,8 @@ rule pr_figure:
         report(
             "results/figures/{dataset}/{reference}/{query}/pr.png",
             caption="../report/pr.rst",
-            category="Precision-recall",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="4 precision-recall",
             labels={
                 "dataset": "{dataset}",
                 "reference": "{reference}",
@@ -229,8 +229,8 @@ rule layer_figure:
         png=report(
             "results/figures/{dataset}/layers.png",
             caption="../report/layers.rst",
-            category="Per-layer AUC",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="2 per-layer AUC (Figures 7-10)",
             labels={"dataset": "{dataset}", "format": "PNG"},
         ),
         svg="results/figures/{dataset}/layers.svg",
@@ -251,15 +251,15 @@ rule pivot_table:
         markdown=report(
             "results/tables/layers/{dataset}.md",
             caption="../report/pivot.rst",
-            category="Per-layer AUC",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="2 per-layer AUC, layers x networks",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
         html=report(
             "results/tables/layers/{dataset}.html",
             caption="../report/pivot.rst",
-            category="Per-layer AUC",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="2 per-layer AUC, layers x networks",
             labels={"dataset": "{dataset}", "format": "HTML"},
         ),
     log:
@@ -279,15 +279,15 @@ rule summary:
         figure=report(
             "results/figures/{dataset}/summary.png",
             caption="../report/summary.rst",
-            category="Summary",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="1 summary, best of each family",
             labels={"dataset": "{dataset}", "format": "figure"},
         ),
         markdown=report(
             "results/tables/summary/{dataset}.md",
             caption="../report/summary.rst",
-            category="Summary",
-            subcategory="{dataset}",
+            category="Tables · {dataset}",
+            subcategory="4 summary, best of each family",
             labels={"dataset": "{dataset}", "format": "Markdown"},
         ),
     log:
@@ -305,8 +305,8 @@ rule similarity_figure:
         report(
             "results/figures/{dataset}/{reference}/{query}/similarity.png",
             caption="../report/similarity.rst",
-            category="Similarity matrices",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="5 similarity matrices",
             labels={
                 "dataset": "{dataset}",
                 "reference": "{reference}",
@@ -337,14 +337,14 @@ rule network_figure:
         filters=report(
             "results/figures/models/{model}/filters.png",
             caption="../report/internals.rst",
-            category="Network internals",
+            category="Networks · filters, patches, training",
             subcategory="{model}",
             labels={"model": "{model}", "figure": "conv1 filters"},
         ),
         patches=report(
             "results/figures/models/{model}/patches.png",
             caption="../report/internals.rst",
-            category="Network internals",
+            category="Networks · filters, patches, training",
             subcategory="{model}",
             labels={"model": "{model}", "figure": "top patches"},
         ),
@@ -373,8 +373,8 @@ rule heatmap_figure:
         report(
             "results/figures/{dataset}/{reference}/{query}/heatmaps.png",
             caption="../report/heatmaps.rst",
-            category="Feature heat maps",
-            subcategory="{dataset}",
+            category="Figures · {dataset}",
+            subcategory="6 feature heat maps (Figure 1b)",
             labels={
                 "dataset": "{dataset}",
                 "reference": "{reference}",
