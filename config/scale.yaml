@@ -98,6 +98,13 @@ models:
     init_from: fractal_caffenet
     init_layers: [conv1, conv2, conv3, conv4, conv5]
     train_on: synthetic_sped
+  amosnet_supcon:                 # not the paper's: AMOSNet trained with train.loss supcon (a
+    network: amosnet              # supervised contrastive loss over conv5 place descriptors,
+    input_size: 127               # vprscale.deep.train.losses) on the same archive; its own name
+    init: kaiming                 # and weights label (trained-supcon:...), beside AMOSNet's rows;
+    input_norm: lcn               # same seed, so amosnet_random is its control too
+    train_on: synthetic_sped
+    train: {loss: supcon, batch_size: 24, weight_decay: 0.0005, select: places}
   amosnet_random: {network: amosnet, input_size: 127, init: kaiming, input_norm: lcn}
   hybridnet_random: {network: hybridnet, input_size: 127, init: kaiming, input_norm: lcn, seed: 1}
   caffenet_random: {network: caffenet, input_size: 127, init: kaiming, input_norm: lcn, seed: 2}
@@ -109,7 +116,8 @@ scaling:                          # held-out and test invariance against trainin
   rows: [{layer: conv5, encoder: multiscale}]
 
 cnn:                              # the trained networks and their controls (the scaling models
-  models: [amosnet, amosnet_random, hybridnet, hybridnet_random]   # are added at their rows)
+  models: [amosnet, amosnet_random, hybridnet, hybridnet_random, amosnet_supcon]   # (the
+                                  # scaling models are added at their rows)
   layers: null
   metric: cosine
   feature_dtype: float16          # Nordland's 3,576 frames x 6 layers x 9 models

@@ -68,6 +68,7 @@ STAGES = {
     "similarity_figure": 6,
     "network_figure": 7,
     "heatmap_figure": 6,
+    "report_landing": 4,  # the report's page of each dataset
 }
 
 

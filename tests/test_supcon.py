@@ -222,3 +222,37 @@ def test_a_supcon_run_resumed_equals_the_uninterrupted_one(store, tmp_path):
     b, _ = read_model_file(tmp_path / "b" / "model.pt")
     for name in a:
         assert torch.equal(a[name], b[name]), name
+
+
+# ---- the config: its own name and weights label, never the paper's models
+
+
+def _config(**amosnet_train):
+    import yaml
+    from test_workflow import REPO
+
+    config = yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+    config["models"]["amosnet_supcon"] = {
+        **config["models"]["amosnet"],
+        "train": {"loss": "supcon", "batch_size": 24},
+    }
+    if amosnet_train:
+        config["models"]["amosnet"]["train"] = amosnet_train
+    return config
+
+
+def test_a_supcon_model_says_so_in_its_weights_label():
+    from vprscale.deep.models import check_models, weights_label
+
+    config = _config()
+    check_models(config)
+    assert weights_label(config, "amosnet_supcon") == "trained-supcon:synthetic_amos"
+    assert weights_label(config, "amosnet") == "trained:synthetic_amos"
+    assert weights_label(config, "amosnet_random") == "random-init"
+
+
+def test_the_paper_models_are_refused_another_loss():
+    from vprscale.deep.models import check_models
+
+    with pytest.raises(ValueError, match=r"models\.amosnet\.train\.loss: 'supcon'.*paper's model"):
+        check_models(_config(loss="supcon"))

@@ -20,7 +20,9 @@ says where its weights came from (:func:`weights_label`): ``random-init``,
 ``caffe:bvlc_reference_caffenet``, ``fractal-pretrain`` (trained on a fractal store),
 ``trained:synthetic_amos`` (trained from random on that archive), and ``+`` joins an
 initialisation and a training, e.g. ``fractal-pretrain+trained:synthetic_amos`` — so an offline
-stand-in is never passed off as real ImageNet weights.
+stand-in is never passed off as real ImageNet weights. A training with another objective than
+the paper's softmax says so: ``trained-supcon:synthetic_amos`` (``train.loss: supcon``); the
+paper's models (named ``amosnet`` and ``hybridnet``) are refused any loss but the paper's.
 """
 
 from __future__ import annotations
@@ -126,8 +128,25 @@ def weights_label(config: dict, name: str, _seen: tuple[str, ...] = ()) -> str:
     if not spec.train_on:
         return base
     fractal = spec.train_on in config.get("fractals", {})
-    step = "fractal-pretrain" if fractal else f"trained:{spec.train_on}"
+    loss = train_loss(config, name)
+    trained = "trained" if loss == "softmax" else f"trained-{loss}"
+    step = (
+        ("fractal-pretrain" + trained.removeprefix("trained"))
+        if fractal
+        else (f"{trained}:{spec.train_on}")
+    )
     return step if base == "random-init" else f"{base}+{step}"
+
+
+# the paper's models: their rows are the paper's recipe, so never another objective
+PAPER_MODELS = ("amosnet", "hybridnet")
+
+
+def train_loss(config: dict, name: str) -> str:
+    """``train.loss`` of model ``name``: its ``models.<name>.train`` over the config's ``train``
+    (the paper's ``softmax`` when neither sets it)."""
+    model_train = (config.get("models", {}).get(name) or {}).get("train") or {}
+    return str(model_train.get("loss", (config.get("train") or {}).get("loss", "softmax")))
 
 
 def check_models(config: dict, subsets: set[str] | frozenset[str] = frozenset()) -> None:
@@ -193,6 +212,14 @@ def check_models(config: dict, subsets: set[str] | frozenset[str] = frozenset())
                 f"(webcams:) nor a fractal store (fractals:); expected one of "
                 f"{', '.join(sorted(stores)) or '(none configured)'}"
             )
+        if spec.train_on is not None and name in PAPER_MODELS:
+            loss = train_loss(config, name)
+            if loss != "softmax":
+                raise ValueError(
+                    f"config key {key}.train.loss: {loss!r}, but {name} is the paper's model, "
+                    "trained with its softmax over places; give a model of another name (e.g. "
+                    f"{name}_{loss}) the other loss, beside it"
+                )
         weights_label(config, name)  # cycles
     cnn = config.get("cnn", {})
     for name in cnn.get("models") or []:
