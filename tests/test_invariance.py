@@ -441,3 +441,37 @@ def test_select_places_never_keeps_a_pass_without_a_score(store, tmp_path):
     assert summary["selected_iteration"] == 4
     with pytest.raises(RuntimeError, match="no validation pass gave a held-out score"):
         _select_run(store, tmp_path / "m", 2, "places", [(0.1, 0.1), (nan, nan)])
+
+
+# ---- cameras_per_world: several places on one street
+
+
+def test_cameras_per_world_puts_consecutive_cameras_in_slots_of_one_street():
+    from vprscale.synthetic import webcams as W
+
+    conf = W.resolve_webcam_conf({"n_cameras": 8, "holdout_cameras": 6, "cameras_per_world": 4})
+    seeds = W.camera_world_seeds(conf)
+    assert seeds[:4] == [seeds[0]] * 4 and seeds[4:] == [seeds[4]] * 4 and seeds[0] != seeds[4]
+    held = W.holdout_world_seeds(conf)
+    assert held[:4] == [held[0]] * 4 and held[4:] == [held[4]] * 2
+    assert not set(held) & set(seeds)  # held-out streets are no training street
+    for rng_of in (W._camera_rng, W._holdout_rng):
+        poses = [
+            W._camera_world(rng_of(conf, k), 256, W._shared(conf, k, rng_of))[1] for k in range(4)
+        ]
+        s = [p.s for p in poses]
+        assert all(20.0 + 15.0 * j + 3.0 <= s[j] <= 20.0 + 15.0 * (j + 1) - 3.0 for j in range(4))
+    # one camera a world (the default) draws and renders exactly as before the option existed
+    one = W.resolve_webcam_conf({"n_cameras": 3})
+    assert W.camera_world_seeds(one) == [
+        W._world_draws(np.random.default_rng([0, 2014, 1 + k]))[1] for k in range(3)
+    ]
+    assert all(W._shared(one, k, W._camera_rng) is None for k in range(3))
+
+
+@pytest.mark.parametrize("value", [0, 9, 1.5])
+def test_cameras_per_world_is_checked(value):
+    from vprscale.synthetic.webcams import resolve_webcam_conf
+
+    with pytest.raises(ValueError, match="cameras_per_world"):
+        resolve_webcam_conf({"cameras_per_world": value})

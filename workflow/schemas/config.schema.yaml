@@ -463,3 +463,4 @@ definitions:
       corrupt_fraction: {description: Share of truncated or garbage files., type: number, minimum: 0, maximum: 1, default: 0.04}
       jpeg_quality: {description: JPEG quality of the written images., type: integer, minimum: 1, maximum: 100, default: 90}
       holdout_cameras: {description: "Held-out places: cameras that are no class of training, each captured once in day (the reference), dusk, night, winter and fog, for the place validation of training (vprscale.deep.train.places); 0 = none.", type: integer, minimum: 0, maximum: 40000, default: 0}
+      cameras_per_world: {description: "Cameras on one street (1 = every camera its own world): k > 1 puts k consecutive cameras, training or held-out, in slots along one street, so that a place must be told from the other places of its world, as on a route; no default here so that configs without it keep their parameters (the generator's default is 1).", type: integer, minimum: 1, maximum: 8}

@@ -33,6 +33,7 @@ DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "corrupt_fraction": 0.04,
     "jpeg_quality": 90,
     "holdout_cameras": 0,
+    "cameras_per_world": 1,
 }
 # The webcams' scenes are other places than the route benchmark's: each camera's world is drawn
 # from a seed in [2**31, 2**32), and route worlds from seeds below 2**31 (the route generator's
@@ -60,6 +61,14 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     resolved = merge_defaults(DEFAULT_WEBCAM_CONF, conf, "webcam archive")
     for key in ("seed", "n_cameras", "images_per_camera", "jpeg_quality", "holdout_cameras"):
         resolved[key] = as_int(resolved[key], key)
+    resolved["cameras_per_world"] = as_int(
+        resolved["cameras_per_world"], "cameras_per_world", minimum=1
+    )
+    if resolved["cameras_per_world"] > 8:
+        raise ValueError(
+            f"cameras_per_world must lie in [1, 8] (each camera keeps a 7.5 m slot of the street's "
+            f"60 m), got {resolved['cameras_per_world']}"
+        )
     for key in ("black_fraction", "corrupt_fraction"):
         resolved[key] = as_float(resolved[key], key)
         if not 0.0 <= resolved[key] <= 1.0:
@@ -157,12 +166,29 @@ def _world_draws(cam_rng: np.random.Generator) -> tuple[float, int]:
     return s, WORLD_SEED_OFFSET + int(cam_rng.integers(2**31))
 
 
-def _camera_world(cam_rng: np.random.Generator, width: int) -> tuple[World, Camera]:
+# with cameras_per_world > 1, the street every camera of a world is built for (the positions
+# are 20-80 m, as one camera's)
+SHARED_WORLD_M = 80.0
+
+
+def _camera_world(
+    cam_rng: np.random.Generator,
+    width: int,
+    shared: tuple[int, int, int] | None = None,
+) -> tuple[World, Camera]:
     """A fixed camera's world and pose, drawn from its own generator (in this order: the
     position along the street, the world seed, then lateral offset, height, focal length,
-    horizon and aim)."""
+    horizon and aim). ``shared = (world seed, slot, cameras per world)``: the camera is one of
+    several on one street (``cameras_per_world``), in its own slot of the 20-80 m stretch (its
+    position drawn within the middle 60% of the slot, so two cameras of a world stand at least
+    0.4 x 60 / cameras_per_world m apart); the world seed it drew is then not used."""
     s, world_seed = _world_draws(cam_rng)
-    world = World.generate(world_seed, s)
+    if shared is None:
+        world = World.generate(world_seed, s)
+    else:
+        world_seed, slot, per_world = shared
+        s = 20.0 + 60.0 * (slot + 0.2 + 0.6 * (s - 20.0) / 60.0) / per_world
+        world = World.generate(world_seed, SHARED_WORLD_M)
     pose = Camera(
         s=s,
         lateral=float(cam_rng.uniform(-5.0, 5.0)),
@@ -221,7 +247,11 @@ def generate_webcam_archive(
 
     Configuration (merged over :data:`DEFAULT_WEBCAM_CONF`): ``seed``, ``n_cameras``,
     ``images_per_camera``, ``image_size`` ``[width, height]``, ``months`` (``"YYYY-MM"``),
-    ``black_fraction``, ``corrupt_fraction``, ``jpeg_quality``, ``holdout_cameras``.
+    ``black_fraction``, ``corrupt_fraction``, ``jpeg_quality``, ``holdout_cameras``,
+    ``cameras_per_world`` (default 1: every camera its own world; k > 1: k consecutive cameras,
+    training or held-out, stand in slots along one street, so a place must be told from the
+    other places of its own world and not only from other worlds, as on a route; the held-out
+    places then measure that too).
 
     Layout written under ``out_dir``::
 
@@ -329,7 +359,7 @@ def _render_camera(job) -> tuple[str, list[dict[str, Any]]]:
     width, height = conf["image_size"]
     camera_id = f"{numeric_id:08d}"
     cam_rng = np.random.default_rng([seed, 2014, 1 + k])
-    world, pose = _camera_world(cam_rng, width)
+    world, pose = _camera_world(cam_rng, width, _shared(conf, k, _camera_rng))
     snowy = bool(cam_rng.random() < 0.5)
     entries: list[dict[str, Any]] = []
     for j, when in enumerate(_random_timestamps(cam_rng, conf["months"], per_camera)):
@@ -375,7 +405,7 @@ def _render_holdout_camera(job) -> tuple[str, list[dict[str, Any]]]:
     conf, k, numeric_id, out_dir = job
     width, height = conf["image_size"]
     camera_id = f"{numeric_id:08d}"
-    world, pose = _camera_world(_holdout_rng(conf, k), width)
+    world, pose = _camera_world(_holdout_rng(conf, k), width, _shared(conf, k, _holdout_rng))
     entries = []
     for j, condition_name in enumerate(HOLDOUT_CONDITIONS):
         image_rng = np.random.default_rng([conf["seed"], 2014, HOLDOUT_STREAM, 1 + k, 1 + j])
@@ -386,22 +416,36 @@ def _render_holdout_camera(job) -> tuple[str, list[dict[str, Any]]]:
     return camera_id, entries
 
 
+def _camera_rng(conf: dict[str, Any], k: int) -> np.random.Generator:
+    return np.random.default_rng([conf["seed"], 2014, 1 + k])
+
+
+def _shared(conf: dict[str, Any], k: int, rng_of) -> tuple[int, int, int] | None:
+    """``(world seed, slot, cameras per world)`` of camera ``k`` when cameras share worlds: the
+    world of group ``k // cameras_per_world`` is the one its first camera drew."""
+    per_world = conf["cameras_per_world"]
+    if per_world == 1:
+        return None
+    first = k - k % per_world
+    return _world_draws(rng_of(conf, first))[1], k % per_world, per_world
+
+
+def _world_seed(conf: dict[str, Any], k: int, rng_of) -> int:
+    shared = _shared(conf, k, rng_of)
+    return shared[0] if shared else _world_draws(rng_of(conf, k))[1]
+
+
 def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:
-    """The seed of every camera's world, in camera order (all >= :data:`WORLD_SEED_OFFSET`)."""
+    """The seed of every camera's world, in camera order (all >= :data:`WORLD_SEED_OFFSET`);
+    with ``cameras_per_world`` k, each seed k times in a row."""
     conf = resolve_webcam_conf(conf)
-    seeds = []
-    for k in range(conf["n_cameras"]):
-        seeds.append(_world_draws(np.random.default_rng([conf["seed"], 2014, 1 + k]))[1])
-    return seeds
+    return [_world_seed(conf, k, _camera_rng) for k in range(conf["n_cameras"])]
 
 
 def holdout_world_seeds(conf: dict[str, Any] | None) -> list[int]:
     """The seed of every held-out camera's world, in held-out camera order."""
     conf = resolve_webcam_conf(conf)
-    seeds = []
-    for k in range(conf["holdout_cameras"]):
-        seeds.append(_world_draws(_holdout_rng(conf, k))[1])
-    return seeds
+    return [_world_seed(conf, k, _holdout_rng) for k in range(conf["holdout_cameras"])]
 
 
 def generate_webcams(
