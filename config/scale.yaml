@@ -59,6 +59,8 @@ webcams:
       black_fraction: 0.02
       corrupt_fraction: 0.02
       holdout_cameras: 128
+      holdout_route_frames: 60    # a held-out route scored like the benchmark (route_<condition>
+                                  # in history.csv): held-out places overstate what training buys
 
 fractals:
   fractaldb:

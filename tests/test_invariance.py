@@ -475,3 +475,73 @@ def test_cameras_per_world_is_checked(value):
 
     with pytest.raises(ValueError, match="cameras_per_world"):
         resolve_webcam_conf({"cameras_per_world": value})
+
+
+# ---- the held-out route
+
+
+def test_route_scores_count_a_best_match_within_two_frames():
+    from vprscale.deep.train.places import route_scores
+
+    ref = np.eye(8)
+    best = [0, 1, 4, 3, 7, 5, 6, 0]  # query 2's best is 2 frames off, 4's 3, 7's 7
+    query = np.zeros((8, 8))
+    for i, j in enumerate(best):
+        query[i, j] = 1.0 - 0.05 * i  # a later query is less sure
+    scores = route_scores(ref, query)
+    correct = [abs(j - i) <= 2 for i, j in enumerate(best)]  # 7 -> 0 is off by 7
+    assert correct == [True, True, True, True, False, True, True, False]
+    assert scores["r1"] == pytest.approx(6 / 8)
+    # precision-recall of the best matches swept by score (correct: yes x4, no, yes x2, no):
+    # precision 1 up to recall 4/8, then 4/5 at 4/8, 5/6 at 5/8, 6/7 at 6/8; the trapezoid rule
+    # over those points (the tables' auc) by hand
+    expected = 4 / 8 * 1.0 + (4 / 5 + 5 / 6) / 2 / 8 + (5 / 6 + 6 / 7) / 2 / 8
+    assert scores["auc"] == pytest.approx(expected, abs=1e-9)
+
+
+def test_holdout_route_is_rendered_apart_and_scored_in_the_place_validation(tmp_path):
+    from vprscale.synthetic import webcams as W
+
+    conf = {**ARCHIVE, "n_cameras": 2, "holdout_cameras": 2, "holdout_route_frames": 12}
+    manifest = generate_webcam_archive(conf, tmp_path / "arch")
+    route = manifest["holdout_route"]
+    assert route["frame_spacing_m"] == 3.0
+    assert list(route["traverses"]) == list(HOLDOUT_CONDITIONS)
+    assert all(len(files) == 12 for files in route["traverses"].values())
+    assert all(f.startswith(".holdout_route/") for f in route["traverses"]["night"])
+    # its world is of the webcams' seed range, so never a route benchmark's (seeds < 2**31)
+    assert W.holdout_route_seed(W.resolve_webcam_conf(conf)) >= WORLD_SEED_OFFSET
+    # curation skips it: hidden folder, never a class
+    store = curate_archive(
+        resolve_curate_conf({"min_images": 2, "size": 64}), tmp_path / "arch", tmp_path / "st", 1
+    )
+    assert all(not c.startswith(".") for c in read_store(tmp_path / "st").cameras), store
+    # without it (the default) nothing of it is written
+    plain = generate_webcam_archive({**conf, "holdout_route_frames": 0}, tmp_path / "plain")
+    assert "holdout_route" not in plain and not (tmp_path / "plain" / ".holdout_route").exists()
+
+    torch.manual_seed(0)
+    net = build_network("amosnet", num_classes=3, input_size=63, init="kaiming")
+    pv = PlaceValidation(
+        tmp_path / "arch" / "manifest.json", val_transform("amosnet", 63), ["conv5"], size=64
+    )
+    assert pv.conditions == [
+        "dusk", "night", "winter", "fog", "route_dusk", "route_night", "route_winter", "route_fog"
+    ]  # fmt: skip
+    result = pv(net)["conv5"]
+    assert set(result) == set(pv.conditions)
+    assert all(0.0 <= v["r1"] <= 1.0 and 0.0 <= v["auc"] <= 1.0 for v in result.values())
+    # the route's day against itself is found exactly: the scoring is the route benchmark's
+    from vprscale.deep.nets import extract_features
+    from vprscale.deep.train.places import _descriptor, route_scores
+
+    d = _descriptor(extract_features(net, pv.route_tensors["day"], ["conv5"])["conv5"])
+    assert route_scores(d, d) == {"r1": 1.0, "auc": 1.0}
+
+
+@pytest.mark.parametrize("value", [5, 1001, -1])
+def test_holdout_route_frames_is_checked(value):
+    from vprscale.synthetic.webcams import resolve_webcam_conf
+
+    with pytest.raises(ValueError, match="holdout_route_frames"):
+        resolve_webcam_conf({"holdout_route_frames": value})

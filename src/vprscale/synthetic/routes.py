@@ -87,6 +87,37 @@ def stable_key(name: str) -> int:
     return zlib.crc32(name.encode("utf-8"))
 
 
+def traverse_frames(
+    world: World,
+    condition_name: str,
+    n_frames: int,
+    spacing: float,
+    lateral: float,
+    key: list[int],
+    size: tuple[int, int],
+):
+    """Yield ``(i, s, image)`` for the frames of one traverse of ``world`` in a condition: frame
+    ``i`` at ``s = i * spacing``, its transients drawn from ``default_rng(key)`` and its shake
+    and noise from ``default_rng(key + [1 + i])`` (the route benchmark's ``key`` is ``[seed,
+    stable_key(traverse name)]``; the webcams' held-out route has keys of its own)."""
+    condition = get_condition(condition_name)
+    step_s = spacing / VEHICLE_SPEED_MPS
+    variation = Variation.generate(
+        np.random.default_rng(key),
+        world,
+        condition,
+        (0.0, n_frames * spacing),
+        n_frames * step_s,
+    )
+    renderer = Renderer(world, condition, variation, size)
+    for i in range(n_frames):
+        rng = np.random.default_rng([*key, 1 + i])
+        pitch, yaw = np.clip(rng.normal(0.0, 0.7, 2), -MAX_JITTER_PX, MAX_JITTER_PX)
+        s = i * spacing
+        camera = Camera(s=s, lateral=lateral, pitch_px=float(pitch), yaw_px=float(yaw))
+        yield i, s, renderer.render(camera, i * step_s, rng)
+
+
 def render_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> dict[str, Any]:
     """Render a synthetic route benchmark; return its manifest (also written to disk).
 
@@ -129,29 +160,17 @@ def render_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> 
     size = tuple(conf["image_size"])
     clear_generated(out_dir, list(conf["traverses"]), "traverses")
     world = World.generate(seed, n_frames * spacing)
-    step_s = spacing / VEHICLE_SPEED_MPS
     traverses: dict[str, Any] = {}
     for name, spec in conf["traverses"].items():
         start = time.perf_counter()
-        condition = get_condition(spec["condition"])
         lateral = spec["lateral_offset_m"]
-        key = stable_key(name)
-        variation = Variation.generate(
-            np.random.default_rng([seed, key]),
-            world,
-            condition,
-            (0.0, n_frames * spacing),
-            n_frames * step_s,
-        )
-        renderer = Renderer(world, condition, variation, size)
         images, rows = [], ["index,x_m,y_m"]
-        for i in range(n_frames):
-            rng = np.random.default_rng([seed, key, 1 + i])
-            pitch, yaw = np.clip(rng.normal(0.0, 0.7, 2), -MAX_JITTER_PX, MAX_JITTER_PX)
-            s = i * spacing
-            camera = Camera(s=s, lateral=lateral, pitch_px=float(pitch), yaw_px=float(yaw))
+        frames = traverse_frames(
+            world, spec["condition"], n_frames, spacing, lateral, [seed, stable_key(name)], size
+        )
+        for i, s, image in frames:
             rel = f"{name}/{i:05d}.png"
-            write_image(out_dir / rel, renderer.render(camera, i * step_s, rng))
+            write_image(out_dir / rel, image)
             images.append(rel)
             x, y = world.position(s, lateral)
             rows.append(f"{i},{x:.3f},{y:.3f}")

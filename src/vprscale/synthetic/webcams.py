@@ -34,6 +34,7 @@ DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "jpeg_quality": 90,
     "holdout_cameras": 0,
     "cameras_per_world": 1,
+    "holdout_route_frames": 0,
 }
 # The webcams' scenes are other places than the route benchmark's: each camera's world is drawn
 # from a seed in [2**31, 2**32), and route worlds from seeds below 2**31 (the route generator's
@@ -50,6 +51,11 @@ MAX_SHAKE_PX = 1.5
 HOLDOUT_CONDITIONS = ("day", "dusk", "night", "winter", "fog")
 HOLDOUT_DIR = ".holdout"  # hidden: curation skips hidden folders, so never a class
 HOLDOUT_STREAM = 7_000_001  # their generators' stream, apart from the training cameras' 1 + k
+# The held-out route: one more street (a world of the webcams' seed range, so never a route
+# benchmark's), driven as the route benchmark drives, once in each held-out condition.
+HOLDOUT_ROUTE_DIR = ".holdout_route"
+HOLDOUT_ROUTE_STREAM = 7_000_003
+HOLDOUT_ROUTE_SPACING_M = 3.0  # the route benchmark's default frame spacing
 _MONTH = re.compile(r"^(\d{4})-(\d{2})$")
 
 
@@ -61,6 +67,12 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     resolved = merge_defaults(DEFAULT_WEBCAM_CONF, conf, "webcam archive")
     for key in ("seed", "n_cameras", "images_per_camera", "jpeg_quality", "holdout_cameras"):
         resolved[key] = as_int(resolved[key], key)
+    resolved["holdout_route_frames"] = as_int(
+        resolved["holdout_route_frames"], "holdout_route_frames", minimum=0
+    )
+    frames = resolved["holdout_route_frames"]
+    if frames != 0 and not 10 <= frames <= 1000:
+        raise ValueError(f"holdout_route_frames must be 0 or lie in [10, 1000], got {frames}")
     resolved["cameras_per_world"] = as_int(
         resolved["cameras_per_world"], "cameras_per_world", minimum=1
     )
@@ -286,10 +298,14 @@ def generate_webcam_archive(
         for k, numeric_id in enumerate(ids)
     ]
     holdout_jobs = [(conf, k, numeric_id, out_dir) for k, numeric_id in enumerate(holdout_ids)]
+    route_jobs = (
+        [(conf, c, out_dir) for c in HOLDOUT_CONDITIONS] if conf["holdout_route_frames"] else []
+    )
+    shutil.rmtree(out_dir / HOLDOUT_ROUTE_DIR, ignore_errors=True)
     t0 = time.perf_counter()
     cameras: dict[str, list[dict[str, Any]]] = {}
     holdout: dict[str, list[dict[str, Any]]] = {}
-    with _pool(workers, len(jobs) + len(holdout_jobs)) as pool:
+    with _pool(workers, len(jobs) + len(holdout_jobs) + len(route_jobs)) as pool:
         for camera_id, entries in pool.map(_render_camera, jobs, chunksize=1):
             cameras[camera_id] = entries
             counts: dict[str, int] = {}
@@ -304,8 +320,10 @@ def generate_webcam_archive(
             )
         for camera_id, entries in pool.map(_render_holdout_camera, holdout_jobs, chunksize=1):
             holdout[camera_id] = entries
+        route = dict(pool.map(_render_holdout_route, route_jobs, chunksize=1))
     elapsed = time.perf_counter() - t0
     n_images = total + len(holdout_ids) * len(HOLDOUT_CONDITIONS)
+    n_images += sum(len(files) for files in route.values())
     logger.info(
         "rendered %d images (%d cameras x %d, %d held-out cameras x %d) in %.1f s: %.1f images/s "
         "with %d workers",
@@ -321,6 +339,11 @@ def generate_webcam_archive(
     manifest = {"kind": "synthetic_webcams", "seed": seed, "cameras": cameras}
     if holdout:
         manifest["holdout"] = holdout
+    if route:
+        manifest["holdout_route"] = {
+            "frame_spacing_m": HOLDOUT_ROUTE_SPACING_M,
+            "traverses": {c: route[c] for c in HOLDOUT_CONDITIONS},
+        }
     save_json(out_dir / "manifest.json", manifest)
     return manifest
 
@@ -433,6 +456,31 @@ def _shared(conf: dict[str, Any], k: int, rng_of) -> tuple[int, int, int] | None
 def _world_seed(conf: dict[str, Any], k: int, rng_of) -> int:
     shared = _shared(conf, k, rng_of)
     return shared[0] if shared else _world_draws(rng_of(conf, k))[1]
+
+
+def holdout_route_seed(conf: dict[str, Any]) -> int:
+    """The held-out route's world seed (>= :data:`WORLD_SEED_OFFSET`, so no route benchmark's)."""
+    rng = np.random.default_rng([conf["seed"], 2014, HOLDOUT_ROUTE_STREAM])
+    return WORLD_SEED_OFFSET + int(rng.integers(2**31))
+
+
+def _render_holdout_route(job) -> tuple[str, list[str]]:
+    """One condition of the held-out route: ``holdout_route_frames`` frames 3 m apart, JPEG."""
+    from vprscale.synthetic.routes import stable_key, traverse_frames
+
+    conf, condition_name, out_dir = job
+    n = conf["holdout_route_frames"]
+    world = World.generate(holdout_route_seed(conf), n * HOLDOUT_ROUTE_SPACING_M)
+    key = [conf["seed"], 2014, HOLDOUT_ROUTE_STREAM, stable_key(condition_name)]
+    size = tuple(conf["image_size"])
+    files = []
+    for i, _, image in traverse_frames(
+        world, condition_name, n, HOLDOUT_ROUTE_SPACING_M, 0.0, key, size
+    ):
+        rel = f"{HOLDOUT_ROUTE_DIR}/{condition_name}/{i:05d}.jpg"
+        _write_bytes(Path(out_dir) / rel, encode_jpeg(image, conf["jpeg_quality"]))
+        files.append(rel)
+    return condition_name, files
 
 
 def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:

@@ -147,7 +147,8 @@ def plot_curves(
         for ax, metric in zip(axes[2:], ("r1", "auc"), strict=True):
             for condition in conditions:
                 pts = [(r["iteration"], r[metric]) for r in chosen if r["condition"] == condition]
-                ax.plot(*zip(*pts, strict=True), "-o", markersize=3, label=condition)
+                style = "--s" if condition.startswith("route_") else "-o"  # the held-out route
+                ax.plot(*zip(*pts, strict=True), style, markersize=3, label=condition)
             ax.set_xlabel("iteration")
             ax.set_ylabel(f"held-out places {'R@1' if metric == 'r1' else 'AUC'} ({place_layer})")
             ax.set_ylim(-0.02, 1.02)

@@ -16,6 +16,13 @@ per layer. Descriptors: conv maps by the paper's multi-scale pyramid max pooling
 cells per map, :func:`vprscale.encoders.pooling.multiscale_pool`), fc layers as they are; both
 L2-normalised. The images are preprocessed once (the validation transform, so the model's front
 end), and one forward pass gives every layer.
+
+A **held-out route** (the archive's ``holdout_route``, generated with ``holdout_route_frames``)
+is scored beside them as conditions ``route_<condition>``: its frames of each condition against
+its ``day`` frames, frame-aligned with +-2 frames, as the route benchmark scores a traverse.
+Held-out places are told apart from other cameras in other poses; route frames from frames 3 m
+away in the same pose, which is what the benchmark's routes ask. ``train.select_conditions``
+can name them (``[route_night, route_winter]``).
 """
 
 from __future__ import annotations
@@ -33,6 +40,8 @@ from vprscale.io import read_image
 
 REFERENCE_CONDITION = "day"
 PLACE_METRICS = ("r1", "auc")
+ROUTE_PREFIX = "route_"  # the held-out route's conditions: route_dusk, route_night, ...
+ROUTE_TOLERANCE = 2  # frames, as the route benchmark's ground truth (VPR-Bench's convention)
 
 
 def read_places(manifest: str | Path) -> dict[str, dict[str, Path]]:
@@ -55,6 +64,40 @@ def read_places(manifest: str | Path) -> dict[str, dict[str, Path]]:
             raise ValueError(f"{manifest}: held-out camera {camera} has no {REFERENCE_CONDITION!r}")
         places[camera] = images
     return places
+
+
+def read_route(manifest: str | Path) -> dict[str, list[Path]] | None:
+    """``{condition: frame paths}`` of a manifest's ``holdout_route`` (the webcam generator's
+    ``holdout_route_frames``), or None when it has none; ``ValueError`` naming the file when the
+    traverses differ in length or lack the reference condition."""
+    manifest = Path(manifest)
+    with open(manifest) as fh:
+        route = json.load(fh).get("holdout_route")
+    if not route:
+        return None
+    traverses = {c: [manifest.parent / f for f in files] for c, files in route["traverses"].items()}
+    lengths = {len(files) for files in traverses.values()}
+    if REFERENCE_CONDITION not in traverses or len(lengths) != 1:
+        raise ValueError(
+            f"{manifest}: holdout_route needs a {REFERENCE_CONDITION!r} traverse and traverses of "
+            f"one length, got {', '.join(f'{c} ({len(f)})' for c, f in traverses.items())}"
+        )
+    return traverses
+
+
+def route_scores(ref: np.ndarray, query: np.ndarray) -> dict[str, float]:
+    """``r1`` and ``auc`` of route frames ``query[i]`` against ``ref`` (frame i is frame i; a
+    best match within :data:`ROUTE_TOLERANCE` frames is correct), as the route benchmark."""
+    from vprscale.eval.metrics import auc
+
+    sim = query @ ref.T
+    best = sim.argmax(axis=1)
+    score = sim[np.arange(len(sim)), best]
+    correct = np.abs(best - np.arange(len(sim))) <= ROUTE_TOLERANCE
+    return {
+        "r1": float(correct.mean()),
+        "auc": float(auc(score, correct, np.ones(len(sim), bool))),
+    }
 
 
 def place_columns(conditions: Sequence[str]) -> list[str]:
@@ -100,32 +143,42 @@ class PlaceValidation:
     ) -> None:
         import cv2
 
+        def load(path: Path) -> torch.Tensor:
+            image = read_image(path)
+            if size is not None and image.shape[:2] != (size, size):  # as curation resizes
+                image = cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
+            return transform(image)
+
         self.manifest = Path(manifest)
         places = read_places(self.manifest)
         self.cameras = list(places)
         conditions = [c for c in next(iter(places.values())) if c != REFERENCE_CONDITION]
         self.conditions = [c for c in conditions if all(c in p for p in places.values())]
         self.layers = list(layers)
-        tensors: dict[str, torch.Tensor] = {}
-        for condition in [REFERENCE_CONDITION, *self.conditions]:
-            batch = []
-            for camera in self.cameras:
-                image = read_image(places[camera][condition])
-                if size is not None and image.shape[:2] != (size, size):  # as curation resizes
-                    image = cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
-                batch.append(transform(image))
-            tensors[condition] = torch.stack(batch)
-        self.tensors = tensors
+        self.tensors = {
+            condition: torch.stack([load(places[camera][condition]) for camera in self.cameras])
+            for condition in [REFERENCE_CONDITION, *self.conditions]
+        }
+        # the held-out route, when the archive has one: its conditions join as route_<c>
+        route = read_route(self.manifest)
+        self.route_tensors = (
+            {c: torch.stack([load(p) for p in files]) for c, files in route.items()}
+            if route
+            else {}
+        )
+        self.conditions += [
+            ROUTE_PREFIX + c for c in self.route_tensors if c != REFERENCE_CONDITION
+        ]
 
     def __len__(self) -> int:
         return len(self.cameras)
 
     @torch.no_grad()
-    def __call__(self, model: nn.Module, device: torch.device | str = "cpu") -> dict:
+    def _descriptors(self, model, device, tensors) -> dict[str, dict[str, np.ndarray]]:
         from vprscale.deep.nets import extract_features
 
         descriptors: dict[str, dict[str, np.ndarray]] = {layer: {} for layer in self.layers}
-        for condition, batch in self.tensors.items():
+        for condition, batch in tensors.items():
             parts: dict[str, list[np.ndarray]] = {layer: [] for layer in self.layers}
             for start in range(0, len(batch), 64):
                 x = batch[start : start + 64].to(device)
@@ -134,10 +187,23 @@ class PlaceValidation:
                     parts[layer].append(_descriptor(feats[layer].cpu()))
             for layer in self.layers:
                 descriptors[layer][condition] = np.concatenate(parts[layer])
-        return {
-            layer: {c: place_scores(d[REFERENCE_CONDITION], d[c]) for c in self.conditions}
-            for layer, d in descriptors.items()
-        }
+        return descriptors
+
+    def __call__(self, model: nn.Module, device: torch.device | str = "cpu") -> dict:
+        places = self._descriptors(model, device, self.tensors)
+        route = self._descriptors(model, device, self.route_tensors)
+        result = {}
+        for layer in self.layers:
+            d, r = places[layer], route[layer]
+            result[layer] = {
+                c: (
+                    route_scores(r[REFERENCE_CONDITION], r[c.removeprefix(ROUTE_PREFIX)])
+                    if c.startswith(ROUTE_PREFIX)
+                    else place_scores(d[REFERENCE_CONDITION], d[c])
+                )
+                for c in self.conditions
+            }
+        return result
 
 
 def place_row(result: dict, layer: str, conditions: Sequence[str]) -> dict[str, float]:
