@@ -127,15 +127,7 @@ def merge_conf(conf: Mapping[str, Any] | None = None) -> dict:
         raise ValueError(
             f"train.amp_dtype must be one of {', '.join(AMP_DTYPES)}, got {c['amp_dtype']!r}"
         )
-    photometric = c["photometric"]
-    if not isinstance(photometric, Mapping):
-        raise ValueError(f"train.photometric must be a mapping, got {photometric!r}")
-    unknown = sorted(set(photometric) - set(PHOTOMETRIC_KEYS))
-    if unknown:
-        raise ValueError(
-            f"train.photometric: unknown key {', '.join(unknown)} (expected "
-            f"{', '.join(PHOTOMETRIC_KEYS)})"
-        )
+    photometric = _sub_mapping(c, "photometric", PHOTOMETRIC_KEYS)
     merged = {}
     for key in PHOTOMETRIC_KEYS:
         merged[key] = as_float(photometric.get(key, 0.0), f"train.photometric.{key}")
@@ -161,19 +153,25 @@ def merge_conf(conf: Mapping[str, Any] | None = None) -> dict:
     return c
 
 
+def _sub_mapping(c: Mapping[str, Any], key: str, known: tuple[str, ...]) -> Mapping[str, Any]:
+    """``c[key]``, checked to be a mapping of keys among ``known`` (ValueError naming them)."""
+    value = c[key]
+    if not isinstance(value, Mapping):
+        raise ValueError(f"train.{key} must be a mapping, got {value!r}")
+    unknown = sorted(set(value) - set(known))
+    if unknown:
+        raise ValueError(
+            f"train.{key}: unknown key {', '.join(unknown)} (expected {', '.join(known)})"
+        )
+    return value
+
+
 def _supcon_conf(c: Mapping[str, Any]) -> dict:
     from vprscale.deep.train.losses import LOSSES
 
     if c["loss"] not in LOSSES:
         raise ValueError(f"train.loss must be one of {', '.join(LOSSES)}, got {c['loss']!r}")
-    sc = c["supcon"]
-    if not isinstance(sc, Mapping):
-        raise ValueError(f"train.supcon must be a mapping, got {sc!r}")
-    unknown = sorted(set(sc) - set(SUPCON_KEYS))
-    if unknown:
-        raise ValueError(
-            f"train.supcon: unknown key {', '.join(unknown)} (expected {', '.join(SUPCON_KEYS)})"
-        )
+    sc = _sub_mapping(c, "supcon", SUPCON_KEYS)
     merged = {**DEFAULT_TRAIN_CONF["supcon"], **sc}
     merged["temperature"] = as_float(merged["temperature"], "train.supcon.temperature")
     if not (math.isfinite(merged["temperature"]) and merged["temperature"] > 0):
