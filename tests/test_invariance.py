@@ -545,3 +545,68 @@ def test_holdout_route_frames_is_checked(value):
 
     with pytest.raises(ValueError, match="holdout_route_frames"):
         resolve_webcam_conf({"holdout_route_frames": value})
+
+
+# ---- camera_pose and several held-out routes
+
+
+def test_street_pose_draws_as_the_mounted_one_and_stands_where_a_vehicle_does():
+    from vprscale.synthetic import webcams as W
+    from vprscale.synthetic.world import ROUTE_CAMERA_HEIGHT_M
+
+    mounted = W.resolve_webcam_conf({"n_cameras": 6})
+    street = W.resolve_webcam_conf({"n_cameras": 6, "camera_pose": "street"})
+    assert W.camera_world_seeds(mounted) == W.camera_world_seeds(street)
+    for k in range(6):
+        rng_m, rng_s = W._camera_rng(mounted, k), W._camera_rng(street, k)
+        _, m = W._camera_world(rng_m, 256, None, "mounted")
+        _, s = W._camera_world(rng_s, 256, None, "street")
+        assert m.s == s.s  # same place on the street
+        assert 1.8 <= m.height <= 7.0 and abs(m.lateral) <= 5.0
+        assert s.height == ROUTE_CAMERA_HEIGHT_M and abs(s.lateral) <= 1.0
+        assert s.focal_scale == 1.0 and s.horizon == 0.46 and abs(s.yaw_px) <= 0.02 * 256
+        assert rng_m.random() == rng_s.random()  # the rest of the camera's stream is unchanged
+    with pytest.raises(ValueError, match="camera_pose"):
+        W.resolve_webcam_conf({"camera_pose": "drone"})
+
+
+def test_several_holdout_routes_are_one_database_of_streets(tmp_path):
+    from vprscale.deep.train.places import read_route, route_scores
+    from vprscale.synthetic import webcams as W
+
+    conf = {**ARCHIVE, "n_cameras": 1, "holdout_cameras": 2, "holdout_route_frames": 10}
+    one = generate_webcam_archive(conf, tmp_path / "one")
+    two = generate_webcam_archive({**conf, "holdout_routes": 2}, tmp_path / "two")
+    night1, night2 = (
+        one["holdout_route"]["traverses"]["night"],
+        two["holdout_route"]["traverses"]["night"],
+    )
+    assert (
+        len(night2) == 20 and night2[:10] == night1 and two["holdout_route"]["route_frames"] == 10
+    )
+    # the first route is the one a single-route archive has, byte for byte
+    assert all(
+        (tmp_path / "one" / f).read_bytes() == (tmp_path / "two" / f).read_bytes() for f in night1
+    )
+    resolved = W.resolve_webcam_conf({**conf, "holdout_routes": 2})
+    assert W.holdout_route_seed(resolved, 1) != W.holdout_route_seed(resolved, 0)
+    traverses, per_route = read_route(tmp_path / "two" / "manifest.json")
+    assert per_route == 10 and len(traverses["day"]) == 20
+    assert read_route(tmp_path / "one" / "manifest.json")[1] == 10
+    # frame 9 of route 0 and frame 0 of route 1 are neighbours by number only
+    ref = np.eye(20)
+    query = ref[[1, 0, 2, 3, 4, 5, 6, 7, 8, 10, 10, 11, 12, 13, 14, 15, 16, 17, 18, 19]]
+    assert route_scores(ref, query)["r1"] == 1.0  # 9 -> 10 is one frame off
+    assert route_scores(ref, query, 10)["r1"] == 19 / 20  # but on the other street
+    with pytest.raises(ValueError, match="holdout_routes"):
+        W.resolve_webcam_conf({"holdout_routes": 0})
+
+
+def test_a_route_manifest_that_does_not_split_is_named(tmp_path):
+    from vprscale.deep.train.places import read_route
+
+    files = [f"{i}.jpg" for i in range(6)]
+    bad = {"holdout_route": {"route_frames": 4, "traverses": {"day": files, "night": files}}}
+    (tmp_path / "manifest.json").write_text(json.dumps(bad))
+    with pytest.raises(ValueError, match="route_frames must divide"):
+        read_route(tmp_path / "manifest.json")

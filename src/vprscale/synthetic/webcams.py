@@ -21,7 +21,7 @@ from vprscale.io import atomic_path, clear_generated, encode_jpeg, save_json
 from vprscale.log import logger
 from vprscale.synthetic.conditions import get_condition
 from vprscale.synthetic.render import Camera, Renderer
-from vprscale.synthetic.world import Variation, World
+from vprscale.synthetic.world import ROUTE_CAMERA_HEIGHT_M, Variation, World
 
 DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "seed": 0,
@@ -35,7 +35,15 @@ DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "holdout_cameras": 0,
     "cameras_per_world": 1,
     "holdout_route_frames": 0,
+    "holdout_routes": 1,
+    "camera_pose": "mounted",
 }
+# camera_pose: "mounted" (an AMOS webcam: 1.8-7 m up, 5 m either side of the street's centre,
+# focal length 0.7-1.3 image widths, horizon at 30-50% of the height, aimed up to 20% of the
+# width aside) or "street" (a camera where a vehicle's is, as on the routes: 1.6 m up, within
+# 1 m of the centre line, focal length 1.0, horizon at 46%, aimed within 2% of the width). Both
+# draw the same numbers, so the rest of an archive (worlds, times, conditions) is the same.
+CAMERA_POSES = ("mounted", "street")
 # The webcams' scenes are other places than the route benchmark's: each camera's world is drawn
 # from a seed in [2**31, 2**32), and route worlds from seeds below 2**31 (the route generator's
 # limit), so training (SPED-style) and test places never coincide, as in the paper.
@@ -73,6 +81,13 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     frames = resolved["holdout_route_frames"]
     if frames != 0 and not 10 <= frames <= 1000:
         raise ValueError(f"holdout_route_frames must be 0 or lie in [10, 1000], got {frames}")
+    resolved["holdout_routes"] = as_int(resolved["holdout_routes"], "holdout_routes", minimum=1)
+    if resolved["holdout_routes"] > 32:
+        raise ValueError(f"holdout_routes must lie in [1, 32], got {resolved['holdout_routes']}")
+    if resolved["camera_pose"] not in CAMERA_POSES:
+        raise ValueError(
+            f"camera_pose must be one of {', '.join(CAMERA_POSES)}, got {resolved['camera_pose']!r}"
+        )
     resolved["cameras_per_world"] = as_int(
         resolved["cameras_per_world"], "cameras_per_world", minimum=1
     )
@@ -187,13 +202,16 @@ def _camera_world(
     cam_rng: np.random.Generator,
     width: int,
     shared: tuple[int, int, int] | None = None,
+    camera_pose: str = "mounted",
 ) -> tuple[World, Camera]:
     """A fixed camera's world and pose, drawn from its own generator (in this order: the
     position along the street, the world seed, then lateral offset, height, focal length,
     horizon and aim). ``shared = (world seed, slot, cameras per world)``: the camera is one of
     several on one street (``cameras_per_world``), in its own slot of the 20-80 m stretch (its
     position drawn within the middle 60% of the slot, so two cameras of a world stand at least
-    0.4 x 60 / cameras_per_world m apart); the world seed it drew is then not used."""
+    0.4 x 60 / cameras_per_world m apart); the world seed it drew is then not used.
+    ``camera_pose`` (:data:`CAMERA_POSES`) maps the same draws to a mounted webcam's pose or to
+    a street-level one."""
     s, world_seed = _world_draws(cam_rng)
     if shared is None:
         world = World.generate(world_seed, s)
@@ -201,14 +219,25 @@ def _camera_world(
         world_seed, slot, per_world = shared
         s = 20.0 + 60.0 * (slot + 0.2 + 0.6 * (s - 20.0) / 60.0) / per_world
         world = World.generate(world_seed, SHARED_WORLD_M)
-    pose = Camera(
-        s=s,
-        lateral=float(cam_rng.uniform(-5.0, 5.0)),
-        height=float(cam_rng.uniform(1.8, 7.0)),
-        focal_scale=float(cam_rng.uniform(0.7, 1.3)),
-        horizon=float(cam_rng.uniform(0.3, 0.5)),
-        yaw_px=float(cam_rng.uniform(-0.2, 0.2) * width),
-    )
+    u = cam_rng.uniform(0.0, 1.0, 5) if camera_pose == "street" else None
+    if u is None:
+        pose = Camera(
+            s=s,
+            lateral=float(cam_rng.uniform(-5.0, 5.0)),
+            height=float(cam_rng.uniform(1.8, 7.0)),
+            focal_scale=float(cam_rng.uniform(0.7, 1.3)),
+            horizon=float(cam_rng.uniform(0.3, 0.5)),
+            yaw_px=float(cam_rng.uniform(-0.2, 0.2) * width),
+        )
+    else:  # the same five draws (uniform(a, b) is a + (b - a) u), mapped to a vehicle's pose
+        pose = Camera(
+            s=s,
+            lateral=float(-1.0 + 2.0 * u[0]),
+            height=ROUTE_CAMERA_HEIGHT_M,
+            focal_scale=1.0,
+            horizon=0.46,
+            yaw_px=float((-0.02 + 0.04 * u[4]) * width),
+        )
     return world, pose
 
 
@@ -263,7 +292,11 @@ def generate_webcam_archive(
     ``cameras_per_world`` (default 1: every camera its own world; k > 1: k consecutive cameras,
     training or held-out, stand in slots along one street, so a place must be told from the
     other places of its own world and not only from other worlds, as on a route; the held-out
-    places then measure that too).
+    places then measure that too), ``camera_pose`` (:data:`CAMERA_POSES`: ``mounted``, the
+    default, or ``street``, a vehicle's pose as on the routes), ``holdout_route_frames`` (0, or
+    the frames of a held-out route, driven as the route benchmark drives) and ``holdout_routes``
+    (how many such routes, each its own street; default 1): manifest ``holdout_route`` lists,
+    per condition, the frames of every route in turn, ``route_frames`` per route.
 
     Layout written under ``out_dir``::
 
@@ -299,7 +332,9 @@ def generate_webcam_archive(
     ]
     holdout_jobs = [(conf, k, numeric_id, out_dir) for k, numeric_id in enumerate(holdout_ids)]
     route_jobs = (
-        [(conf, c, out_dir) for c in HOLDOUT_CONDITIONS] if conf["holdout_route_frames"] else []
+        [(conf, c, r, out_dir) for r in range(conf["holdout_routes"]) for c in HOLDOUT_CONDITIONS]
+        if conf["holdout_route_frames"]
+        else []
     )
     shutil.rmtree(out_dir / HOLDOUT_ROUTE_DIR, ignore_errors=True)
     t0 = time.perf_counter()
@@ -342,7 +377,11 @@ def generate_webcam_archive(
     if route:
         manifest["holdout_route"] = {
             "frame_spacing_m": HOLDOUT_ROUTE_SPACING_M,
-            "traverses": {c: route[c] for c in HOLDOUT_CONDITIONS},
+            "route_frames": conf["holdout_route_frames"],
+            "traverses": {
+                c: [f for r in range(conf["holdout_routes"]) for f in route[c, r]]
+                for c in HOLDOUT_CONDITIONS
+            },
         }
     save_json(out_dir / "manifest.json", manifest)
     return manifest
@@ -382,7 +421,7 @@ def _render_camera(job) -> tuple[str, list[dict[str, Any]]]:
     width, height = conf["image_size"]
     camera_id = f"{numeric_id:08d}"
     cam_rng = np.random.default_rng([seed, 2014, 1 + k])
-    world, pose = _camera_world(cam_rng, width, _shared(conf, k, _camera_rng))
+    world, pose = _camera_world(cam_rng, width, _shared(conf, k, _camera_rng), conf["camera_pose"])
     snowy = bool(cam_rng.random() < 0.5)
     entries: list[dict[str, Any]] = []
     for j, when in enumerate(_random_timestamps(cam_rng, conf["months"], per_camera)):
@@ -428,7 +467,9 @@ def _render_holdout_camera(job) -> tuple[str, list[dict[str, Any]]]:
     conf, k, numeric_id, out_dir = job
     width, height = conf["image_size"]
     camera_id = f"{numeric_id:08d}"
-    world, pose = _camera_world(_holdout_rng(conf, k), width, _shared(conf, k, _holdout_rng))
+    world, pose = _camera_world(
+        _holdout_rng(conf, k), width, _shared(conf, k, _holdout_rng), conf["camera_pose"]
+    )
     entries = []
     for j, condition_name in enumerate(HOLDOUT_CONDITIONS):
         image_rng = np.random.default_rng([conf["seed"], 2014, HOLDOUT_STREAM, 1 + k, 1 + j])
@@ -458,29 +499,32 @@ def _world_seed(conf: dict[str, Any], k: int, rng_of) -> int:
     return shared[0] if shared else _world_draws(rng_of(conf, k))[1]
 
 
-def holdout_route_seed(conf: dict[str, Any]) -> int:
-    """The held-out route's world seed (>= :data:`WORLD_SEED_OFFSET`, so no route benchmark's)."""
-    rng = np.random.default_rng([conf["seed"], 2014, HOLDOUT_ROUTE_STREAM])
+def holdout_route_seed(conf: dict[str, Any], route: int = 0) -> int:
+    """The world seed of held-out route ``route`` (>= :data:`WORLD_SEED_OFFSET`, so no route
+    benchmark's); route r > 0 draws from the stream ``HOLDOUT_ROUTE_STREAM + r``."""
+    rng = np.random.default_rng([conf["seed"], 2014, HOLDOUT_ROUTE_STREAM + route])
     return WORLD_SEED_OFFSET + int(rng.integers(2**31))
 
 
-def _render_holdout_route(job) -> tuple[str, list[str]]:
-    """One condition of the held-out route: ``holdout_route_frames`` frames 3 m apart, JPEG."""
+def _render_holdout_route(job) -> tuple[tuple[str, int], list[str]]:
+    """One condition of held-out route ``route``: ``holdout_route_frames`` frames 3 m apart,
+    JPEG, named by their index in the condition's traverse of all routes (route r's frame i is
+    number ``r * holdout_route_frames + i``)."""
     from vprscale.synthetic.routes import stable_key, traverse_frames
 
-    conf, condition_name, out_dir = job
+    conf, condition_name, route, out_dir = job
     n = conf["holdout_route_frames"]
-    world = World.generate(holdout_route_seed(conf), n * HOLDOUT_ROUTE_SPACING_M)
-    key = [conf["seed"], 2014, HOLDOUT_ROUTE_STREAM, stable_key(condition_name)]
+    world = World.generate(holdout_route_seed(conf, route), n * HOLDOUT_ROUTE_SPACING_M)
+    key = [conf["seed"], 2014, HOLDOUT_ROUTE_STREAM + route, stable_key(condition_name)]
     size = tuple(conf["image_size"])
     files = []
     for i, _, image in traverse_frames(
         world, condition_name, n, HOLDOUT_ROUTE_SPACING_M, 0.0, key, size
     ):
-        rel = f"{HOLDOUT_ROUTE_DIR}/{condition_name}/{i:05d}.jpg"
+        rel = f"{HOLDOUT_ROUTE_DIR}/{condition_name}/{route * n + i:05d}.jpg"
         _write_bytes(Path(out_dir) / rel, encode_jpeg(image, conf["jpeg_quality"]))
         files.append(rel)
-    return condition_name, files
+    return (condition_name, route), files
 
 
 def camera_world_seeds(conf: dict[str, Any] | None) -> list[int]:

@@ -20,6 +20,8 @@ end), and one forward pass gives every layer.
 A **held-out route** (the archive's ``holdout_route``, generated with ``holdout_route_frames``)
 is scored beside them as conditions ``route_<condition>``: its frames of each condition against
 its ``day`` frames, frame-aligned with +-2 frames, as the route benchmark scores a traverse.
+With ``holdout_routes`` n > 1 there are n such streets, matched as one database of all their
+day frames (a match on another street is wrong): one street is too few to judge by.
 Held-out places are told apart from other cameras in other poses; route frames from frames 3 m
 away in the same pose, which is what the benchmark's routes ask. ``train.select_conditions``
 can name them (``[route_night, route_winter]``).
@@ -66,10 +68,12 @@ def read_places(manifest: str | Path) -> dict[str, dict[str, Path]]:
     return places
 
 
-def read_route(manifest: str | Path) -> dict[str, list[Path]] | None:
-    """``{condition: frame paths}`` of a manifest's ``holdout_route`` (the webcam generator's
-    ``holdout_route_frames``), or None when it has none; ``ValueError`` naming the file when the
-    traverses differ in length or lack the reference condition."""
+def read_route(manifest: str | Path) -> tuple[dict[str, list[Path]], int] | None:
+    """``({condition: frame paths}, frames per route)`` of a manifest's ``holdout_route`` (the
+    webcam generator's ``holdout_route_frames`` and ``holdout_routes``: each condition's frames
+    are every route's in turn), or None when it has none; ``ValueError`` naming the file when
+    the traverses differ in length, lack the reference condition or do not split into routes of
+    ``route_frames`` (a manifest without it holds one route)."""
     manifest = Path(manifest)
     with open(manifest) as fh:
         route = json.load(fh).get("holdout_route")
@@ -82,18 +86,30 @@ def read_route(manifest: str | Path) -> dict[str, list[Path]] | None:
             f"{manifest}: holdout_route needs a {REFERENCE_CONDITION!r} traverse and traverses of "
             f"one length, got {', '.join(f'{c} ({len(f)})' for c, f in traverses.items())}"
         )
-    return traverses
+    (length,) = lengths
+    per_route = route.get("route_frames", length)
+    if not isinstance(per_route, int) or per_route < 1 or length % per_route:
+        raise ValueError(
+            f"{manifest}: holdout_route.route_frames must divide the traverses' {length} frames, "
+            f"got {per_route!r}"
+        )
+    return traverses, per_route
 
 
-def route_scores(ref: np.ndarray, query: np.ndarray) -> dict[str, float]:
+def route_scores(ref: np.ndarray, query: np.ndarray, route_frames: int | None = None) -> dict:
     """``r1`` and ``auc`` of route frames ``query[i]`` against ``ref`` (frame i is frame i; a
-    best match within :data:`ROUTE_TOLERANCE` frames is correct), as the route benchmark."""
+    best match within :data:`ROUTE_TOLERANCE` frames is correct), as the route benchmark.
+    ``route_frames``: the frames are several routes of that many frames each, in turn, matched
+    as one database; a match on another route is wrong however close its number."""
     from vprscale.eval.metrics import auc
 
     sim = query @ ref.T
     best = sim.argmax(axis=1)
     score = sim[np.arange(len(sim)), best]
-    correct = np.abs(best - np.arange(len(sim))) <= ROUTE_TOLERANCE
+    index = np.arange(len(sim))
+    correct = np.abs(best - index) <= ROUTE_TOLERANCE
+    if route_frames is not None:
+        correct &= best // route_frames == index // route_frames
     return {
         "r1": float(correct.mean()),
         "auc": float(auc(score, correct, np.ones(len(sim), bool))),
@@ -161,8 +177,9 @@ class PlaceValidation:
         }
         # the held-out route, when the archive has one: its conditions join as route_<c>
         route = read_route(self.manifest)
+        self.route_frames = route[1] if route else None
         self.route_tensors = (
-            {c: torch.stack([load(p) for p in files]) for c, files in route.items()}
+            {c: torch.stack([load(p) for p in files]) for c, files in route[0].items()}
             if route
             else {}
         )
@@ -197,7 +214,9 @@ class PlaceValidation:
             d, r = places[layer], route[layer]
             result[layer] = {
                 c: (
-                    route_scores(r[REFERENCE_CONDITION], r[c.removeprefix(ROUTE_PREFIX)])
+                    route_scores(
+                        r[REFERENCE_CONDITION], r[c.removeprefix(ROUTE_PREFIX)], self.route_frames
+                    )
                     if c.startswith(ROUTE_PREFIX)
                     else place_scores(d[REFERENCE_CONDITION], d[c])
                 )
