@@ -135,8 +135,18 @@ def test_init_model_writes_the_one_model_file_format_and_load_model_reads_it(tmp
     conf["input_size"] = 67
     path = tmp_path / "model.pt"
     meta = init_model(conf, {}, str(path))
-    data = torch.load(path, weights_only=True)
-    assert set(data) == {"format", "state_dict", "meta"} and data["format"] == MODEL_FORMAT
+    # a control is its seed: the file holds its conf and the weights' digest, not the weights
+    stored = torch.load(path, weights_only=True)
+    assert set(stored) == {"format", "state_dict", "meta", "seeded"}
+    assert stored["format"] == MODEL_FORMAT and stored["state_dict"] == {}
+    assert stored["seeded"]["conf"] == conf and path.stat().st_size < 20_000
+    from vprscale.deep.models import initial_model
+    from vprscale.deep.train.checkpoint import read_model_file, state_dict_digest
+
+    expected = initial_model(conf).state_dict()
+    assert stored["seeded"]["sha256"] == state_dict_digest(expected)
+    data = {**stored, "state_dict": read_model_file(path)[0]}
+    assert all(torch.equal(data["state_dict"][k], v) for k, v in expected.items())
     assert data["meta"] == meta
     assert meta == {
         "model": "amosnet_random",
@@ -153,13 +163,13 @@ def test_init_model_writes_the_one_model_file_format_and_load_model_reads_it(tmp
     # the seed decides the weights: the same conf gives the same file's weights
     again = init_model(conf, {}, str(tmp_path / "again.pt"))
     assert again == meta
-    other = torch.load(tmp_path / "again.pt", weights_only=True)["state_dict"]
+    other = read_model_file(tmp_path / "again.pt")[0]
     assert all(torch.equal(other[k], v) for k, v in data["state_dict"].items())
     # anything else is refused, naming the file and the format expected
     torch.save({"state_dict": data["state_dict"], "meta": meta}, tmp_path / "old.pt")
     with pytest.raises(ValueError, match=r"old.pt: not a vprscale model file: expected .*format"):
         load_model(tmp_path / "old.pt")
-    torch.save({**data, "meta": {"model": "x"}}, tmp_path / "nometa.pt")
+    torch.save({**stored, "meta": {"model": "x"}}, tmp_path / "nometa.pt")
     with pytest.raises(ValueError, match="nometa.pt: the model file does not say its network"):
         load_model(tmp_path / "nometa.pt")
     with pytest.raises(FileNotFoundError, match="missing.pt"):
@@ -217,3 +227,51 @@ def test_init_layers_must_name_layers_of_both_models(tmp_path):
     init_model(model_conf(config, "src"), {}, str(tmp_path / "src.pt"))
     with pytest.raises(ValueError, match=r"models\.dst\.init_layers: conv6 are not layers .* of "):
         initial_model(model_conf(config, "dst"), init_file=tmp_path / "src.pt")
+
+
+def test_a_seeded_control_is_rebuilt_bit_for_bit_and_checked(tmp_path):
+    """Issue 16.4: a random-init control's file is its conf and the weights' sha256 (2 kB, not
+    a paper-sized fc8's 90 MB); reading it rebuilds the very weights, leaves torch's global
+    generator as it was, works from several threads at once, and names the file when the
+    rebuilt weights are not the ones written."""
+    import threading
+
+    import torch
+
+    from vprscale.deep.models import init_model, initial_model, load_model, model_conf
+    from vprscale.deep.train.checkpoint import read_model_file
+
+    config = {"models": {"c": {"network": "amosnet", "input_size": 67, "seed": 3}}}
+    conf = model_conf(config, "c")
+    path = tmp_path / "model.pt"
+    init_model(conf, {}, str(path))
+    expected = initial_model(conf).state_dict()
+    torch.manual_seed(123)
+    before = torch.get_rng_state()
+    model, _ = load_model(path)
+    assert torch.equal(torch.get_rng_state(), before)  # the global generator is untouched
+    assert all(torch.equal(model.state_dict()[k], v) for k, v in expected.items())
+    results = [None] * 4
+
+    def read(i):
+        results[i] = read_model_file(path)[0]
+
+    threads = [threading.Thread(target=read, args=(i,)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert all(all(torch.equal(r[k], v) for k, v in expected.items()) for r in results)
+    # a file whose seed no longer gives its weights is refused by name, never used
+    data = torch.load(path, weights_only=True)
+    data["seeded"]["conf"]["seed"] = 4
+    torch.save(data, tmp_path / "drifted.pt")
+    with pytest.raises(ValueError, match=r"drifted.pt: a seeded model file .*sha256 mismatch"):
+        load_model(tmp_path / "drifted.pt")
+    # a model with weights from a file (init_from) stores its weights as before
+    trained = {"models": {"c": {"network": "amosnet", "input_size": 67, "seed": 3},
+                          "d": {"network": "amosnet", "input_size": 67, "init_from": "c",
+                                "init_layers": ["conv1"]}}}  # fmt: skip
+    init_model(model_conf(trained, "d"), {"init": str(path)}, str(tmp_path / "d.pt"))
+    stored = torch.load(tmp_path / "d.pt", weights_only=True)
+    assert "seeded" not in stored and stored["state_dict"]

@@ -507,12 +507,14 @@ def init_model(conf: dict, inputs: dict, output: str) -> dict:
     from vprscale.deep.train.checkpoint import save_model
 
     model = initial_model(conf, None, inputs.get("init"), inputs.get("caffemodel"))
+    # a control whose weights are its seed's alone is stored as its conf and their digest
+    seeded = not inputs.get("init") and not inputs.get("caffemodel")
     n = model.fc8.out_features
     meta = {**model_meta(conf, n), **mean_meta(inputs.get("mean"), conf["model"])}
     logger.info(
         "model %s: %s, %d classes, weights %s", conf["model"], meta["network"], n, meta["weights"]
     )
-    save_model(output, model, meta)
+    save_model(output, model, meta, seeded=conf if seeded else None)
     return meta
 
 

@@ -11,6 +11,9 @@ A model file (``model.pt``, :data:`MODEL_FORMAT`) is one dict, like torchvision'
 
     {"format": "vprscale.model/1", "state_dict": <the weights>, "meta": {...}}
 
+or, for a random-init control, ``"state_dict": {}`` and ``"seeded": {"conf": <model conf>,
+"sha256": <digest of the weights>}``: the weights are rebuilt from the seed and checked.
+
 written by :func:`save_model` alone, for the initial weights of a model
 (:func:`vprscale.deep.models.init_model`) and at the end of training (:func:`save_trained`):
 ``meta`` says what the weights are (``model``, ``network``, ``num_classes``, ``input_size``,
@@ -24,6 +27,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import threading
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,28 +93,83 @@ def save_torch(path: str | Path, obj: Any) -> None:
 # The model file
 
 
-def save_model(path: str | Path, model: nn.Module, meta: Mapping[str, Any]) -> None:
-    """Write the model file of ``model`` (its state dict) and ``meta``, atomically."""
-    save_torch(path, {"format": MODEL_FORMAT, "state_dict": model.state_dict(), "meta": dict(meta)})
+def save_model(
+    path: str | Path,
+    model: nn.Module,
+    meta: Mapping[str, Any],
+    seeded: Mapping[str, Any] | None = None,
+) -> None:
+    """Write the model file of ``model`` (its state dict) and ``meta``, atomically.
+
+    ``seeded``: the model conf (:func:`vprscale.deep.models.model_conf`) of a model whose
+    weights are its seeded random initialisation alone (a random-init control): the file then
+    holds that conf and the weights' sha256 instead of the weights, and
+    :func:`read_model_file` rebuilds them from the seed and checks the digest. A control of a
+    paper-sized fc8 is ~90 MB of random numbers that no compressor shrinks; this is 2 kB.
+    """
+    data: dict[str, Any] = {"format": MODEL_FORMAT, "meta": dict(meta)}
+    if seeded is None:
+        data["state_dict"] = model.state_dict()
+    else:
+        data["state_dict"] = {}
+        data["seeded"] = {"conf": dict(seeded), "sha256": state_dict_digest(model.state_dict())}
+    save_torch(path, data)
+
+
+def state_dict_digest(state_dict: Mapping[str, torch.Tensor]) -> str:
+    """sha256 of a state dict: every tensor's name, dtype, shape and bytes, in order."""
+    digest = hashlib.sha256()
+    for key, value in state_dict.items():
+        t = value.detach().cpu().contiguous()
+        digest.update(f"{key}\0{t.dtype}\0{tuple(t.shape)}\0".encode())
+        digest.update(t.reshape(-1).view(torch.uint8).numpy().tobytes() if t.numel() else b"")
+    return digest.hexdigest()
+
+
+_REBUILD_LOCK = threading.Lock()
+
+
+def _rebuild_seeded(path: Path, seeded: Mapping[str, Any]) -> dict:
+    """The weights of a seeded model file, rebuilt from its conf's seed; ``ValueError`` naming
+    the file when they are not the ones it was written with (another torch, other code)."""
+    from vprscale.deep.models import initial_model
+
+    # initial_model seeds torch's global generator: one rebuild at a time in a process, and
+    # the generator's state given back after it (in-process jobs share the process)
+    with _REBUILD_LOCK, torch.random.fork_rng(devices=[]):
+        state_dict = initial_model(dict(seeded["conf"])).state_dict()
+    if state_dict_digest(state_dict) != seeded.get("sha256"):
+        raise ValueError(
+            f"{path}: a seeded model file (a random-init control), but the weights rebuilt from "
+            f"its seed {seeded['conf'].get('seed')!r} differ from the ones it was written with "
+            "(sha256 mismatch: another torch version or initialisation code); delete the file "
+            "and rerun the rule that writes it"
+        )
+    return state_dict
 
 
 def read_model_file(path: str | Path) -> tuple[dict, dict]:
-    """``(state_dict, meta)`` of a model file; an error names the file and what was expected."""
+    """``(state_dict, meta)`` of a model file (a seeded one's weights rebuilt and checked, see
+    :func:`save_model`); an error names the file and what was expected."""
     path = Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"model file not found: {path}")
     data = load_torch(path, "model file")
+    seeded = data.get("seeded") if isinstance(data, dict) else None
     if (
         not isinstance(data, dict)
         or data.get("format") != MODEL_FORMAT
         or not isinstance(data.get("state_dict"), dict)
         or not isinstance(data.get("meta"), dict)
+        or (seeded is not None and not isinstance(seeded, dict))
     ):
         found = f"format {data.get('format')!r}" if isinstance(data, dict) else type(data).__name__
         raise ValueError(
             f"{path}: not a vprscale model file: expected a dict with format {MODEL_FORMAT!r}, "
             f"'state_dict' and 'meta', found {found} (rerun the rule that writes it)"
         )
+    if seeded is not None:
+        return _rebuild_seeded(path, seeded), data["meta"]
     return data["state_dict"], data["meta"]
 
 
