@@ -4,6 +4,7 @@ reach its own log file, its worker threads' too, and a failure is one line on th
 import subprocess
 import sys
 import threading
+from pathlib import Path
 from types import SimpleNamespace
 
 import pytest
@@ -153,3 +154,63 @@ def test_in_process_jobs_in_a_workflow(tmp_path):
     )
     assert TRACEBACK not in terminal, terminal
     assert (tmp_path / "logs" / "bad.log").read_text().count(TRACEBACK) == 1
+
+
+QUIET_SNAKEFILE = """
+import threading, time
+
+if config.get("fix"):
+    from vprscale.scheduler_fix import quiet_reevaluation
+
+    assert quiet_reevaluation()
+
+
+def started():
+    return int(threading.Thread(target=lambda: None).name.split("-")[1].split(" ")[0])
+
+
+rule all:
+    input: "wait.txt", expand("later/{i}.txt", i=range(5))
+
+rule quick:
+    output: "q/{i}.txt"
+    priority: 2
+    run:
+        open(output[0], "w").write("q")
+
+rule later:  # ready all along, waiting for the core while "wait" runs
+    output: "later/{i}.txt"
+    run:
+        open(output[0], "w").write("l")
+
+rule wait:
+    input: expand("q/{i}.txt", i=range(40))
+    output: "wait.txt"
+    priority: 1
+    run:
+        before = started()  # Thread-N: N counts every thread the process started
+        time.sleep(3)
+        open(output[0], "w").write(str(started() - before - 1))
+"""
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _threads_while_waiting(tmp_path, fix):
+    tmp_path.mkdir()
+    (tmp_path / "Snakefile").write_text(QUIET_SNAKEFILE)
+    cmd = [sys.executable, "-m", "snakemake", "--cores", "1", "--force-use-threads"]
+    cmd += ["--config", f"fix={int(fix)}"]
+    proc = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return int((tmp_path / "wait.txt").read_text())
+
+
+def test_the_scheduler_stays_quiet_while_a_job_runs(tmp_path):
+    """Issue 16: Snakemake's rate limiter starts a 1 s re-evaluation timer at the end of every
+    scheduler pass, so every finished job adds a pass (and a thread) a second for the rest of
+    the run, in the process the in-process jobs share. vprscale.scheduler_fix keeps one
+    re-evaluation pending at most: counted as the threads the process starts in a 3 s job."""
+    assert _threads_while_waiting(tmp_path / "snakemake", fix=False) >= 60  # ~40 chains x 3 s
+    assert _threads_while_waiting(tmp_path / "fixed", fix=True) <= 4  # one chain: ~3 timers
+    snakefile = (REPO / "workflow" / "Snakefile").read_text()
+    assert "\nquiet_reevaluation()\n" in snakefile  # the workflow applies it
