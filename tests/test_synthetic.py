@@ -110,9 +110,12 @@ def test_route_is_deterministic(tmp_path: Path) -> None:
         "traverses": {"a": {"condition": "day"}, "b": {"condition": "rain"}},
     }
     first = render_route_benchmark(conf, tmp_path / "first")
-    second = render_route_benchmark(conf, tmp_path / "second")
+    second = render_route_benchmark(conf, tmp_path / "second", workers=2)  # one per traverse
     render_route_benchmark({**conf, "seed": 12}, tmp_path / "other")
-    assert first == second
+    assert first == second and list(second["traverses"]) == ["a", "b"]
+    assert (tmp_path / "first" / "manifest.json").read_bytes() == (
+        tmp_path / "second" / "manifest.json"
+    ).read_bytes()
     for name in ("a", "b"):
         rels = first["traverses"][name]["images"] + [f"{name}/positions.csv"]
         assert read_bytes(tmp_path / "first", rels) == read_bytes(tmp_path / "second", rels)

@@ -36,6 +36,7 @@ rule generate_route_benchmark:
         "results/benchmarks/generate_route_benchmark/{dataset}.tsv"
     wildcard_constraints:
         dataset=alternatives(PLAN.generated_datasets()),
+    threads: workflow.cores
     params:
         conf=stage_conf("generate_route_benchmark"),
     script:

@@ -118,7 +118,9 @@ def traverse_frames(
         yield i, s, renderer.render(camera, i * step_s, rng)
 
 
-def render_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> dict[str, Any]:
+def render_route_benchmark(
+    conf: dict[str, Any] | None, out_dir: str | Path, workers: int = 1
+) -> dict[str, Any]:
     """Render a synthetic route benchmark; return its manifest (also written to disk).
 
     A camera 1.6 m above the road drives along a procedural street (city blocks, houses, parks,
@@ -136,7 +138,8 @@ def render_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> 
     Each traverse draws its own transient cars and pedestrians, clouds, exposure gain, lit
     windows and per-frame camera shake (up to 2 px of pitch and yaw) from ``seed`` and the
     traverse's name, so two ``day`` traverses are alike but not identical, and the same
-    configuration always gives byte-identical files.
+    configuration always gives byte-identical files, rendered by any number of ``workers``
+    processes (one traverse each at a time).
 
     Configuration (merged over :data:`DEFAULT_ROUTE_CONF`): ``seed``, ``n_frames``,
     ``frame_spacing_m``, ``image_size`` ``[width, height]`` and ``traverses``, a mapping of
@@ -160,36 +163,19 @@ def render_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> 
     size = tuple(conf["image_size"])
     clear_generated(out_dir, list(conf["traverses"]), "traverses")
     world = World.generate(seed, n_frames * spacing)
+    jobs = [(world, conf, name, out_dir) for name in conf["traverses"]]
     traverses: dict[str, Any] = {}
-    for name, spec in conf["traverses"].items():
-        start = time.perf_counter()
-        lateral = spec["lateral_offset_m"]
-        images, rows = [], ["index,x_m,y_m"]
-        frames = traverse_frames(
-            world, spec["condition"], n_frames, spacing, lateral, [seed, stable_key(name)], size
-        )
-        for i, s, image in frames:
-            rel = f"{name}/{i:05d}.png"
-            write_image(out_dir / rel, image)
-            images.append(rel)
-            x, y = world.position(s, lateral)
-            rows.append(f"{i},{x:.3f},{y:.3f}")
-        with atomic_path(out_dir / name / "positions.csv") as tmp:
-            tmp.write_text("\n".join(rows) + "\n")
-        traverses[name] = {
-            "condition": spec["condition"],
-            "lateral_offset_m": lateral,
-            "n_frames": n_frames,
-            "images": images,
-        }
-        logger.info(
-            "traverse %s: %d frames, condition %s, lateral offset %.2f m (%.1f s)",
-            name,
-            n_frames,
-            spec["condition"],
-            lateral,
-            time.perf_counter() - start,
-        )
+    with _pool(workers, len(jobs)) as pool:
+        for name, entry, seconds in pool.map(_render_traverse, jobs):  # in the conf's order
+            traverses[name] = entry
+            logger.info(
+                "traverse %s: %d frames, condition %s, lateral offset %.2f m (%.1f s)",
+                name,
+                n_frames,
+                entry["condition"],
+                entry["lateral_offset_m"],
+                seconds,
+            )
     manifest = {
         "kind": "synthetic_route",
         "seed": seed,
@@ -202,8 +188,55 @@ def render_route_benchmark(conf: dict[str, Any] | None, out_dir: str | Path) -> 
     return manifest
 
 
-def generate_route_benchmark(conf: dict, inputs: dict, output: str | Path) -> dict[str, Any]:
+def _render_traverse(job) -> tuple[str, dict[str, Any], float]:
+    """Every frame of one traverse and its ``positions.csv`` (a function of the world, the conf
+    and the traverse's name only, so traverses render in any order and process); returns its
+    name, manifest entry and seconds."""
+    world, conf, name, out_dir = job
+    spec = conf["traverses"][name]
+    seed, n_frames, spacing = conf["seed"], conf["n_frames"], conf["frame_spacing_m"]
+    start = time.perf_counter()
+    lateral = spec["lateral_offset_m"]
+    images, rows = [], ["index,x_m,y_m"]
+    frames = traverse_frames(
+        world,
+        spec["condition"],
+        n_frames,
+        spacing,
+        lateral,
+        [seed, stable_key(name)],
+        tuple(conf["image_size"]),
+    )
+    for i, s, image in frames:
+        rel = f"{name}/{i:05d}.png"
+        write_image(out_dir / rel, image)
+        images.append(rel)
+        x, y = world.position(s, lateral)
+        rows.append(f"{i},{x:.3f},{y:.3f}")
+    with atomic_path(out_dir / name / "positions.csv") as tmp:
+        tmp.write_text("\n".join(rows) + "\n")
+    entry = {
+        "condition": spec["condition"],
+        "lateral_offset_m": lateral,
+        "n_frames": n_frames,
+        "images": images,
+    }
+    return name, entry, time.perf_counter() - start
+
+
+def _pool(workers: int, n_jobs: int):
+    """A process pool of ``workers`` (forked: the world is built once, before), or a serial
+    stand-in for one worker or one job."""
+    from vprscale.synthetic.webcams import _pool as webcam_pool
+
+    return webcam_pool(workers, n_jobs)
+
+
+def generate_route_benchmark(
+    conf: dict, inputs: dict, output: str | Path, threads: int = 1
+) -> dict[str, Any]:
     """Rule ``generate_route_benchmark``: :func:`render_route_benchmark` of the dataset's
     ``generate`` conf (merged over :data:`DEFAULT_ROUTE_CONF` there) into the folder of
-    ``output`` (its ``manifest.json``, written last)."""
-    return render_route_benchmark(conf, Path(output).parent)
+    ``output`` (its ``manifest.json``, written last), its traverses rendered by ``threads``
+    processes."""
+    return render_route_benchmark(conf, Path(output).parent, workers=threads)
