@@ -27,9 +27,16 @@ Also printed:
 - the kernel's first call in this process (numba compiles it, or loads it from its cache), and
   unless ``--no-cold-compile`` a compile from an empty cache in a subprocess, with the packed-SAD
   instructions of the compiled kernel;
+- the improved variant's float32 L1 kernel (:mod:`vprscale.match.l1kernel`, the ``l1`` metric
+  of :func:`~vprscale.match.similarity.similarity_matrix`) beside the faiss path it replaced
+  (``_l1_similarity_faiss``), both timed in this run: on the improved variant's difference matrix
+  (the frames above, integer-valued floats, where any summation order is exact) with that
+  variant's total as it was with faiss, and on float32 z-scores of the same frames (the improved
+  variant's kind of input, where the order matters), with whether every entry is bit-identical;
+  and the kernel's first call in this process;
 - a measurement only, not used by any method: a numba float32 L1 kernel with the same blocking
-  against faiss's L1 on float32 z-scores (the improved variant's kind of input), and whether the
-  two agree bit for bit (their summation orders differ).
+  as the uint8 kernel but fastmath, against faiss's L1 on the z-scores, and how many entries
+  agree bit for bit (fastmath sums in another order than faiss's).
 """
 
 from __future__ import annotations
@@ -192,7 +199,8 @@ def main(argv: list[str] | None = None) -> int:
     from vprscale.baselines import openseqslam as oss
     from vprscale.baselines import sadkernel as sk
     from vprscale.baselines import seqslam as ss
-    from vprscale.match.similarity import similarity_matrix
+    from vprscale.match import l1kernel as lk
+    from vprscale.match.similarity import _l1_similarity_faiss, similarity_matrix
 
     threads = args.threads or os.cpu_count() or 1
     faiss.omp_set_num_threads(threads)
@@ -210,6 +218,10 @@ def main(argv: list[str] | None = None) -> int:
     sk.sad_matrix(query_u8[:4].reshape(4, -1), reference_u8[:4].reshape(4, -1), threads=threads)
     first_call = time.perf_counter() - t0
     cache_hits = sum(sk._sad_tiles.stats.cache_hits.values())
+    t0 = time.perf_counter()
+    lk.l1_distances(query_f32[:4].reshape(4, -1), reference_f32[:4].reshape(4, -1), threads)
+    l1_first_call = time.perf_counter() - t0
+    l1_cache_hits = sum(lk._l1_tiles.stats.cache_hits.values())
     cold = None if args.no_cold_compile else _cold_compile()
 
     results: dict[str, dict[str, float]] = {
@@ -254,20 +266,35 @@ def main(argv: list[str] | None = None) -> int:
         return ss.match_confidence(costs, conf["match_window"])
 
     (best, _), times["sequence search + match"] = _timed(improved_search, args.repeat)
-    D = DD = query_f32 = reference_f32 = None  # free the memory (the lambdas hold the names)
+    DD = None
+
+    def improved_difference_faiss():  # ss.difference_matrix with the former faiss L1 path
+        d = _l1_similarity_faiss(query_f32, reference_f32, conf["chunk_size"])
+        d *= np.float32(-1.0 / n_px)
+        return d
+
+    D_faiss, t_improved_faiss = _timed(improved_difference_faiss, args.repeat)
+    improved_same = bool(np.array_equal(D.view(np.uint32), D_faiss.view(np.uint32)))
+    D = D_faiss = query_f32 = reference_f32 = None  # free the memory (the lambdas hold the names)
 
     # measurement only: a float32 L1 kernel on z-scores against faiss's
     zq = np.stack([ss._patch_normalise(g, conf["patch_size"]) for g in grey[: args.n]])
     zr = np.stack([ss._patch_normalise(g, conf["patch_size"]) for g in grey[args.n :]])
     zq, zr = zq.reshape(args.n, -1), zr.reshape(args.n, -1)
+    L_kernel, t_l1_kernel = _timed(
+        lambda: similarity_matrix(zq, zr, "l1", conf["chunk_size"], threads=threads), args.repeat
+    )
+    L_faiss, t_l1_faiss = _timed(
+        lambda: _l1_similarity_faiss(zq, zr, conf["chunk_size"]), args.repeat
+    )
+    l1_same = int(np.sum(L_kernel.view(np.uint32) == L_faiss.view(np.uint32)))
+    del L_kernel
+    L_faiss = np.negative(L_faiss, out=L_faiss)  # the distances, for the fastmath kernel below
     float_l1 = _float_l1_kernel()
     t0 = time.perf_counter()
     float_l1(zq[:4], zr[:4], threads)
     float_compile = time.perf_counter() - t0
     L_numba, t_float_numba = _timed(lambda: float_l1(zq, zr, threads), args.repeat)
-    L_faiss, t_float_faiss = _timed(  # the improved variant's L1 path (faiss), un-negated
-        lambda: -similarity_matrix(zq, zr, "l1", conf["chunk_size"]), args.repeat
-    )
     float_same = int(np.sum(L_numba.view(np.uint32) == L_faiss.view(np.uint32)))
     float_rel = float(np.max(np.abs(L_numba - L_faiss) / np.maximum(L_faiss, 1e-30)))
     del L_numba, L_faiss
@@ -312,9 +339,27 @@ def main(argv: list[str] | None = None) -> int:
             f"{cold['import']:.2f} s of imports; host CPU {cold['cpu']}; packed SADs in the "
             f"kernel: {cold['n_sad']} ({', '.join(cold['sad']) or 'none'})"
         )
+    improved = results["improved (vprscale.baselines.seqslam)"]
+    improved_total = sum(improved.values())
     print(
-        f"float32 L1 (measurement only, z-scores): numba kernel {t_float_numba:.3f} s "
-        f"(compile {float_compile:.2f} s), faiss {t_float_faiss:.3f} s; bit-identical entries "
+        f"improved variant's difference matrix with the former faiss L1 path: "
+        f"{t_improved_faiss:.3f} s (kernel {improved['difference matrix']:.3f} s); total "
+        f"{improved_total - improved['difference matrix'] + t_improved_faiss:.3f} s with faiss, "
+        f"{improved_total:.3f} s with the kernel; matrices bit-identical: {improved_same}"
+    )
+    l1_work = args.n * args.n * n_px
+    l1_origin = "loaded from numba's cache" if l1_cache_hits else "compiled"
+    print(
+        f"float32 L1 on z-scores ({args.n} x {args.n} x {n_px}): kernel (l1kernel) "
+        f"{t_l1_kernel:.3f} s = {l1_work / t_l1_kernel / 1e9:.1f} G abs-diffs/s, faiss "
+        f"{t_l1_faiss:.3f} s ({t_l1_faiss / t_l1_kernel:.1f}x); bit-identical entries {l1_same} "
+        f"of {args.n * args.n}: {l1_same == args.n * args.n}; faiss SIMD level "
+        f"{faiss.SIMDConfig.get_level_name()}; kernel's first call {l1_first_call:.2f} s "
+        f"({l1_origin})"
+    )
+    print(
+        f"float32 L1 (measurement only, z-scores): fastmath numba kernel {t_float_numba:.3f} s "
+        f"(compile {float_compile:.2f} s), faiss {t_l1_faiss:.3f} s; bit-identical entries "
         f"{float_same} of {args.n * args.n} (max relative difference {float_rel:.1e})"
     )
     print(

@@ -12,6 +12,10 @@ Conventions (used everywhere in vprscale):
 
 The full matrix is computed in blocks of ``chunk_size`` query rows so that the working memory
 beyond the inputs and the output is ``O(chunk_size * n_references)``.
+
+``l1`` is computed by :mod:`vprscale.match.l1kernel`, a compiled kernel that gives faiss's float32
+L1 distances (``faiss.pairwise_distances(..., metric=faiss.METRIC_L1)``, what this metric used
+before) bit for bit, as faiss computes them on an AVX2 machine, several times faster.
 """
 
 from __future__ import annotations
@@ -65,6 +69,7 @@ def similarity_matrix(
     reference: np.ndarray,
     metric: str = "cosine",
     chunk_size: int = 1024,
+    threads: int | None = None,
 ) -> np.ndarray:
     """Full similarity matrix between query and reference descriptors.
 
@@ -73,6 +78,10 @@ def similarity_matrix(
         reference: ``(R, ...)`` descriptors, flattened to ``(R, D)``.
         metric: ``cosine``, ``l2`` or ``l1`` (see the module docstring for the sign convention).
         chunk_size: query rows per block; bounds the temporary memory.
+        threads: threads of the ``l1`` kernel; by default faiss's OpenMP thread count
+            (``faiss.omp_get_max_threads()``, which a job's thread limit sets), the threads the
+            former faiss path used. The results do not depend on it. ``cosine`` and ``l2`` use
+            numpy's BLAS with its own thread setting.
 
     Returns:
         ``(Q, R)`` float32, higher = more similar.
@@ -104,14 +113,44 @@ def similarity_matrix(
             np.maximum(view, 0.0, out=view)
             np.sqrt(view, out=view)
             np.negative(view, out=view)
-    else:  # l1: faiss has a fast pairwise L1 kernel (numpy broadcasting would need Q*R*D memory)
+    else:  # l1: numpy broadcasting would need Q*R*D memory; the kernel needs none of it
+        from vprscale.match.l1kernel import l1_distances
+
+        threads = _l1_threads(threads)
+        for start in range(0, q.shape[0], chunk_size):
+            view = out[start : start + chunk_size]
+            l1_distances(q[start : start + chunk_size], r, threads=threads, out=view, negate=True)
+    return out
+
+
+def _l1_threads(threads: int | None) -> int:
+    if threads is None:
         import faiss
 
-        for start in range(0, q.shape[0], chunk_size):
-            block = q[start : start + chunk_size]
-            out[start : start + chunk_size] = -faiss.pairwise_distances(
-                block, r, metric=faiss.METRIC_L1
-            )
+        return max(1, int(faiss.omp_get_max_threads()))
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1 or None; got {threads!r}")
+    return int(threads)
+
+
+def _l1_similarity_faiss(
+    query: np.ndarray, reference: np.ndarray, chunk_size: int = 1024
+) -> np.ndarray:
+    """The ``l1`` similarity as :func:`similarity_matrix` computed it before
+    :mod:`vprscale.match.l1kernel`: ``-faiss.pairwise_distances(..., METRIC_L1)`` in blocks of
+    ``chunk_size`` query rows, in faiss's OpenMP threads. For the bench and the tests that
+    compare the two (bit for bit on AVX2 machines)."""
+    import faiss
+
+    q, r = _check_pair(query, reference, "l1")
+    if chunk_size < 1:
+        raise ValueError(f"chunk_size must be >= 1, got {chunk_size}")
+    out = np.empty((q.shape[0], r.shape[0]), dtype=np.float32)
+    for start in range(0, q.shape[0], chunk_size):
+        block = q[start : start + chunk_size]
+        out[start : start + chunk_size] = -faiss.pairwise_distances(
+            block, r, metric=faiss.METRIC_L1
+        )
     return out
 
 
