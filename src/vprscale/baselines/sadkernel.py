@@ -141,7 +141,7 @@ def _make_sad_1xn(n_ref: int, width: int = WIDTH):
     return sad_1xn
 
 
-def _jit(fn):
+def jit_parallel(fn):
     """``numba.njit(parallel=True, cache=True, nogil=True)``; uncached where no cache directory
     can be written (numba raises then instead of falling back)."""
     try:
@@ -154,7 +154,7 @@ _sad_1xn = _make_sad_1xn(N_REF)
 _sad_1x1 = _make_sad_1xn(1)
 
 
-@_jit
+@jit_parallel
 def _sad_tiles(q, r, out, span):
     """``out[i, j] += SAD(q[i], r[j])`` (``out`` zeroed by the caller) for padded rows (a
     multiple of ``WIDTH`` bytes, summed in spans of ``span`` bytes, a multiple of ``WIDTH``),
@@ -201,22 +201,22 @@ def pad_rows(x: np.ndarray) -> np.ndarray:
     return out
 
 
-def _launch(q: np.ndarray, r: np.ndarray, out: np.ndarray, threads: int) -> None:
-    """Run the kernel in up to ``threads`` numba threads: at most ``NUMBA_NUM_THREADS``, one per
-    tile and one per :data:`_WORK_PER_THREAD` abs-diffs (the results do not depend on it).
+def kernel_threads(threads: int, tiles: int, work: int, per_thread: int) -> int:
+    """Threads for one launch: at most ``threads`` and ``NUMBA_NUM_THREADS``, one per tile and
+    one per ``per_thread`` units of work (the results of vprscale's kernels do not depend on
+    it)."""
+    return max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS, tiles, work // per_thread))
+
+
+def launch(kernel, n_threads: int, *args) -> None:
+    """``kernel(*args)`` (a ``parallel=True`` numba function) in ``n_threads`` numba threads.
 
     numba's thread count belongs to the calling thread: it is set for this call and restored,
     so a caller in one thread of a bigger process changes nothing for the others. numba's
     ``workqueue`` layer (used where neither TBB nor OpenMP loads) must not be entered by two
-    threads at once: those launches, and any before the layer is known, are serialised.
+    threads at once: those launches, and any before the layer is known, are serialised (one
+    lock for every kernel of vprscale).
     """
-    n_q, m = q.shape
-    n_r = r.shape[0]
-    tiles = -(-n_q // TILE_QUERIES) * -(-n_r // TILE_REFERENCES)
-    work = n_q * n_r * m
-    n_threads = max(
-        1, min(int(threads), numba.config.NUMBA_NUM_THREADS, tiles, work // _WORK_PER_THREAD)
-    )
     try:
         layer = numba.threading_layer()
     except ValueError:  # no parallel launch yet in this process
@@ -226,11 +226,21 @@ def _launch(q: np.ndarray, r: np.ndarray, out: np.ndarray, threads: int) -> None
     try:
         if layer in (None, "workqueue"):
             with _LAUNCH_LOCK:
-                _sad_tiles(q, r, out, SPAN)
+                kernel(*args)
         else:
-            _sad_tiles(q, r, out, SPAN)
+            kernel(*args)
     finally:
         numba.set_num_threads(previous)
+
+
+def _launch(q: np.ndarray, r: np.ndarray, out: np.ndarray, threads: int) -> None:
+    """Run the kernel in up to ``threads`` numba threads (:func:`kernel_threads`,
+    :func:`launch`)."""
+    n_q, m = q.shape
+    n_r = r.shape[0]
+    tiles = -(-n_q // TILE_QUERIES) * -(-n_r // TILE_REFERENCES)
+    n_threads = kernel_threads(threads, tiles, n_q * n_r * m, _WORK_PER_THREAD)
+    launch(_sad_tiles, n_threads, q, r, out, SPAN)
 
 
 def sad_matrix(query_u8: np.ndarray, reference_u8: np.ndarray, threads: int = 1) -> np.ndarray:

@@ -57,13 +57,11 @@ computed by one thread in one order, so the results do not depend on the number 
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 from numba import prange
 
-# numba's workqueue threading layer must not be entered by two threads at once: the lock is
-# shared with the uint8 SAD kernel, the other parallel numba kernel of vprscale
-from vprscale.baselines.sadkernel import _LAUNCH_LOCK
+# the uint8 SAD kernel's compile and launch helpers (one launch lock for both kernels)
+from vprscale.baselines.sadkernel import jit_parallel, kernel_threads, launch
 
 LANES = 8  # faiss's AVX2 accumulator: one <8 x float>
 MQ = 2  # queries per micro-kernel call (register block)
@@ -179,22 +177,13 @@ def _make_l1_acc(mq: int, nr: int):
     return l1_acc
 
 
-def _jit(fn):
-    """``numba.njit(parallel=True, cache=True, nogil=True)``; uncached where no cache directory
-    can be written (numba raises then instead of falling back)."""
-    try:
-        return numba.njit(parallel=True, cache=True, nogil=True)(fn)
-    except RuntimeError:  # "cannot cache function ...: no locator available"
-        return numba.njit(parallel=True, cache=False, nogil=True)(fn)
-
-
 _l1_acc_2x4 = _make_l1_acc(MQ, NR)
 _l1_acc_1x4 = _make_l1_acc(1, NR)
 _l1_acc_2x1 = _make_l1_acc(MQ, 1)
 _l1_acc_1x1 = _make_l1_acc(1, 1)
 
 
-@_jit
+@jit_parallel
 def _l1_tiles(q, r, out, negate, span, tile_q, tile_r):
     """``out[i, j] = L1(q[i], r[j])`` (``-L1`` with ``negate``) in faiss's AVX2 order, in tiles
     of ``tile_q`` x ``tile_r`` pairs in parallel; the micro-kernels sum ``span`` floats (a
@@ -255,34 +244,14 @@ def _l1_tiles(q, r, out, negate, span, tile_q, tile_r):
 
 
 def _launch(q: np.ndarray, r: np.ndarray, out: np.ndarray, negate: bool, threads: int) -> None:
-    """Run the kernel in up to ``threads`` numba threads: at most ``NUMBA_NUM_THREADS``, one per
-    tile and one per :data:`_WORK_PER_THREAD` abs-diffs (the results do not depend on it).
-
-    numba's thread count belongs to the calling thread: it is set for this call and restored.
-    Launches on numba's ``workqueue`` layer (and any before the layer is known) are serialised,
-    as in :mod:`vprscale.baselines.sadkernel`.
-    """
+    """Run the kernel in up to ``threads`` numba threads (as :mod:`vprscale.baselines.sadkernel`
+    launches its own: :func:`~vprscale.baselines.sadkernel.kernel_threads`,
+    :func:`~vprscale.baselines.sadkernel.launch`)."""
     n_q, d = q.shape
     n_r = r.shape[0]
     tiles = -(-n_q // TILE_QUERIES) * -(-n_r // TILE_REFERENCES)
-    work = n_q * n_r * max(d, 1)
-    n_threads = max(
-        1, min(int(threads), numba.config.NUMBA_NUM_THREADS, tiles, work // _WORK_PER_THREAD)
-    )
-    try:
-        layer = numba.threading_layer()
-    except ValueError:  # no parallel launch yet in this process
-        layer = None
-    previous = numba.get_num_threads()
-    numba.set_num_threads(n_threads)
-    try:
-        if layer in (None, "workqueue"):
-            with _LAUNCH_LOCK:
-                _l1_tiles(q, r, out, negate, SPAN, TILE_QUERIES, TILE_REFERENCES)
-        else:
-            _l1_tiles(q, r, out, negate, SPAN, TILE_QUERIES, TILE_REFERENCES)
-    finally:
-        numba.set_num_threads(previous)
+    n_threads = kernel_threads(threads, tiles, n_q * n_r * max(d, 1), _WORK_PER_THREAD)
+    launch(_l1_tiles, n_threads, q, r, out, negate, SPAN, TILE_QUERIES, TILE_REFERENCES)
 
 
 def _rows(x: np.ndarray, name: str) -> np.ndarray:
