@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import csv
 
+import cv2
+import numpy as np
 import pytest
 
 from vprscale.eval.layers import LAYER_COLUMNS, draw_layer_figure, layer_figure, layer_rows
@@ -180,6 +182,11 @@ def test_summary_takes_each_familys_best_row_and_keeps_controls_apart(tmp_path):
     assert night in text
     assert "CNN trained 0.990 vs control 0.150" in text
     assert "day -> dusk: best sad 0.950 [0.900, 1.000]" in text
+    # a long dataset name's title is never cut off at the image's edges (it was, at the left)
+    summary({"dataset": "nordland_64x32_upsampled_long_name"}, {"table": str(table)}, out)
+    image = cv2.imread(str(out["figure"]), cv2.IMREAD_GRAYSCALE)
+    edges = np.concatenate([image[:, :2].ravel(), image[:, -2:].ravel(), image[:2].ravel()])
+    assert edges.min() > 240, "something is drawn on the image's edge"
 
 
 def test_terminal_summary_names_a_control_that_is_best_as_one(tmp_path):

@@ -146,13 +146,13 @@ def draw_summary(dataset: str, best: dict, output, metric: str = "auc") -> None:
     ax.set_ylabel(metric)
     ax.grid(axis="y", alpha=0.3)
     ax.set_title(
-        f"{dataset}: best row of each method family ({metric}, 95% bootstrap intervals)",
+        f"{dataset}: best row of each method family\n({metric}, 95% bootstrap intervals)",
         fontsize=9,
     )
     ax.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False)
     fig.tight_layout()
-    with atomic_path(output) as tmp:
-        fig.savefig(tmp, format=Path(output).suffix.lstrip(".") or "png")
+    with atomic_path(output) as tmp:  # tight: a long title or dataset name is never cut off
+        fig.savefig(tmp, format=Path(output).suffix.lstrip(".") or "png", bbox_inches="tight")
 
 
 def summary(conf: dict, inputs: dict, output: dict) -> dict:
