@@ -201,6 +201,13 @@ def pad_rows(x: np.ndarray) -> np.ndarray:
     return out
 
 
+def check_threads(threads) -> int:
+    """``threads`` as an int, or ``ValueError`` unless it is an integer >= 1."""
+    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
+        raise ValueError(f"threads must be an integer >= 1; got {threads!r}")
+    return int(threads)
+
+
 def kernel_threads(threads: int, tiles: int, work: int, per_thread: int) -> int:
     """Threads for one launch: at most ``threads`` and ``NUMBA_NUM_THREADS``, one per tile and
     one per ``per_thread`` units of work (the results of vprscale's kernels do not depend on
@@ -255,8 +262,7 @@ def sad_matrix(query_u8: np.ndarray, reference_u8: np.ndarray, threads: int = 1)
         ``(Q, R)`` ``SAD[q, r] = sum_k |query[q, k] - reference[r, k]|``: int32, or int64 when
         ``255 * n`` exceeds the int32 range.
     """
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise ValueError(f"threads must be an integer >= 1; got {threads!r}")
+    check_threads(threads)
     q, r = np.asarray(query_u8), np.asarray(reference_u8)
     for name, x in (("query", q), ("reference", r)):
         if x.dtype != np.uint8 or x.ndim != 2:

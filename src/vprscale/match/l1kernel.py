@@ -61,7 +61,7 @@ import numpy as np
 from numba import prange
 
 # the uint8 SAD kernel's compile and launch helpers (one launch lock for both kernels)
-from vprscale.baselines.sadkernel import jit_parallel, kernel_threads, launch
+from vprscale.baselines.sadkernel import check_threads, jit_parallel, kernel_threads, launch
 
 LANES = 8  # faiss's AVX2 accumulator: one <8 x float>
 MQ = 2  # queries per micro-kernel call (register block)
@@ -283,8 +283,7 @@ def l1_distances(
         of ``faiss.pairwise_distances(query, reference, metric=faiss.METRIC_L1)`` on an AVX2
         machine (module docstring); 0 where ``d == 0``.
     """
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise ValueError(f"threads must be an integer >= 1; got {threads!r}")
+    check_threads(threads)
     q, r = _rows(query, "query"), _rows(reference, "reference")
     if q.shape[1] != r.shape[1]:
         raise ValueError(f"query and reference rows differ in length: {q.shape[1]} vs {r.shape[1]}")

@@ -124,13 +124,14 @@ def similarity_matrix(
 
 
 def _l1_threads(threads: int | None) -> int:
+    """``threads`` (an integer >= 1), or faiss's OpenMP thread count for None."""
     if threads is None:
         import faiss
 
         return max(1, int(faiss.omp_get_max_threads()))
-    if isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1:
-        raise ValueError(f"threads must be an integer >= 1 or None; got {threads!r}")
-    return int(threads)
+    from vprscale.baselines.sadkernel import check_threads
+
+    return check_threads(threads)
 
 
 def _l1_similarity_faiss(

@@ -13,6 +13,7 @@ from vprscale.defaults import as_float, as_int, merge_defaults
 from vprscale.io import atomic_path, clear_generated, save_json, write_image
 from vprscale.log import logger
 from vprscale.synthetic.conditions import get_condition
+from vprscale.synthetic.pool import render_pool
 from vprscale.synthetic.render import Camera, Renderer
 from vprscale.synthetic.world import Variation, World
 
@@ -165,7 +166,7 @@ def render_route_benchmark(
     world = World.generate(seed, n_frames * spacing)
     jobs = [(world, conf, name, out_dir) for name in conf["traverses"]]
     traverses: dict[str, Any] = {}
-    with _pool(workers, len(jobs)) as pool:
+    with render_pool(workers, len(jobs)) as pool:
         for name, entry, seconds in pool.map(_render_traverse, jobs):  # in the conf's order
             traverses[name] = entry
             logger.info(
@@ -222,14 +223,6 @@ def _render_traverse(job) -> tuple[str, dict[str, Any], float]:
         "images": images,
     }
     return name, entry, time.perf_counter() - start
-
-
-def _pool(workers: int, n_jobs: int):
-    """A process pool of ``workers`` (forked: the world is built once, before), or a serial
-    stand-in for one worker or one job."""
-    from vprscale.synthetic.webcams import _pool as webcam_pool
-
-    return webcam_pool(workers, n_jobs)
 
 
 def generate_route_benchmark(

@@ -8,7 +8,6 @@ import math
 import re
 import shutil
 import time
-from concurrent.futures import ProcessPoolExecutor
 from datetime import datetime
 from pathlib import Path
 from typing import Any
@@ -20,6 +19,7 @@ from vprscale.defaults import as_float, as_int, merge_defaults
 from vprscale.io import atomic_path, clear_generated, encode_jpeg, save_json
 from vprscale.log import logger
 from vprscale.synthetic.conditions import get_condition
+from vprscale.synthetic.pool import render_pool
 from vprscale.synthetic.render import Camera, Renderer
 from vprscale.synthetic.world import ROUTE_CAMERA_HEIGHT_M, Variation, World
 
@@ -219,8 +219,7 @@ def _camera_world(
         world_seed, slot, per_world = shared
         s = 20.0 + 60.0 * (slot + 0.2 + 0.6 * (s - 20.0) / 60.0) / per_world
         world = World.generate(world_seed, SHARED_WORLD_M)
-    u = cam_rng.uniform(0.0, 1.0, 5) if camera_pose == "street" else None
-    if u is None:
+    if camera_pose == "mounted":
         pose = Camera(
             s=s,
             lateral=float(cam_rng.uniform(-5.0, 5.0)),
@@ -230,6 +229,7 @@ def _camera_world(
             yaw_px=float(cam_rng.uniform(-0.2, 0.2) * width),
         )
     else:  # the same five draws (uniform(a, b) is a + (b - a) u), mapped to a vehicle's pose
+        u = cam_rng.uniform(0.0, 1.0, 5)
         pose = Camera(
             s=s,
             lateral=float(-1.0 + 2.0 * u[0]),
@@ -340,7 +340,7 @@ def generate_webcam_archive(
     t0 = time.perf_counter()
     cameras: dict[str, list[dict[str, Any]]] = {}
     holdout: dict[str, list[dict[str, Any]]] = {}
-    with _pool(workers, len(jobs) + len(holdout_jobs) + len(route_jobs)) as pool:
+    with render_pool(workers, len(jobs) + len(holdout_jobs) + len(route_jobs)) as pool:
         for camera_id, entries in pool.map(_render_camera, jobs, chunksize=1):
             cameras[camera_id] = entries
             counts: dict[str, int] = {}
@@ -391,26 +391,6 @@ def _camera_defects(defects: dict[int, str], k: int, per_camera: int) -> dict[in
     """The defects of camera ``k``'s captures, by capture number."""
     first = k * per_camera
     return {j: defects[first + j] for j in range(per_camera) if first + j in defects}
-
-
-def _pool(workers: int, n_jobs: int):
-    """A process pool of ``workers`` (a serial stand-in for one worker or one job)."""
-    if workers <= 1 or n_jobs <= 1:
-        return _SerialPool()
-    import multiprocessing
-
-    return ProcessPoolExecutor(min(workers, n_jobs), mp_context=multiprocessing.get_context("fork"))
-
-
-class _SerialPool:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
-
-    def map(self, fn, jobs, chunksize=1):
-        return map(fn, jobs)
 
 
 def _render_camera(job) -> tuple[str, list[dict[str, Any]]]:

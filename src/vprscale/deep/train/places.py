@@ -88,7 +88,8 @@ def read_route(manifest: str | Path) -> tuple[dict[str, list[Path]], int] | None
         )
     (length,) = lengths
     per_route = route.get("route_frames", length)
-    if not isinstance(per_route, int) or per_route < 1 or length % per_route:
+    bad = isinstance(per_route, bool) or not isinstance(per_route, int) or per_route < 1
+    if bad or length % per_route:
         raise ValueError(
             f"{manifest}: holdout_route.route_frames must divide the traverses' {length} frames, "
             f"got {per_route!r}"
