@@ -2,8 +2,8 @@
 
 Paths: the 4-reference micro-kernel and the 1-reference one for the last ``R % 4`` references of
 a tile, padded pixel tails, several tiles, 32-bit spans summed into int64, threads, and the
-instruction sets this machine can run (AVX2 and the SSE2 baseline, compiled in subprocesses;
-AVX-512 where the CPU has it).
+instruction sets this machine can run (AVX-512BW, AVX2, the SSE2 baseline and the generic
+vector form, compiled in subprocesses), and the once-per-process check against numpy.
 """
 
 from __future__ import annotations
@@ -180,6 +180,7 @@ asm = sk._sad_tiles.inspect_asm(sk._sad_tiles.signatures[0])
 import numba, llvmlite.binding as ll
 print(json.dumps({
     "cpu": numba.config.CPU_NAME or ll.get_host_cpu_name(),
+    "isa": sk.instruction_set(),
     "vpsadbw": len(re.findall(r"\bvpsadbw\b", asm)),
     "psadbw": len(re.findall(r"\tpsadbw\b", asm)),
     "ymm": len(re.findall(r"%ymm", asm)),
@@ -219,21 +220,89 @@ def _run_child(tmp_path: Path, env_extra: dict) -> tuple[dict, np.ndarray]:
     return info, sad
 
 
-@pytest.mark.skipif(platform.machine().lower() not in ("x86_64", "amd64"), reason="x86 only")
-@pytest.mark.parametrize("cpu", ["haswell", "generic", "skylake-avx512"])
-def test_instruction_sets_give_identical_integers(cpu, tmp_path):
-    """AVX2 (``haswell``) and the x86-64 baseline (``generic``: SSE2) kernels, each compiled in
-    a subprocess, give numpy's integers; so does AVX-512 where the CPU has it (not here)."""
+X86 = platform.machine().lower() in ("x86_64", "amd64")
+
+
+def _features_without_avx512() -> str:
+    import llvmlite.binding as ll
+
+    feats = ll.get_host_cpu_features().flatten().split(",")
+    return ",".join("-" + f[1:] if f[1:].startswith("avx512") else f for f in feats)
+
+
+@pytest.mark.skipif(not X86, reason="x86 only")
+@pytest.mark.parametrize("isa", ["avx512bw", "avx2", "sse2", "portable"])
+def test_instruction_sets_give_identical_integers(isa, tmp_path):
+    """Each form of the micro-kernel, compiled in a subprocess for a target that has it, gives
+    numpy's integers: AVX-512BW (``vpsadbw`` on zmm, where the CPU has it), AVX2 (the host's
+    features less AVX-512, as on an AVX2-only CPU: ymm, no zmm), the x86-64 baseline
+    (``NUMBA_CPU_NAME=generic``: ``psadbw`` on xmm) and the generic vector form on that
+    baseline."""
     features = _host_features()
-    needed = {"haswell": {"avx2"}, "generic": set(), "skylake-avx512": {"avx512bw", "avx512f"}}
-    if not needed[cpu] <= features:
-        pytest.skip(f"this CPU lacks {sorted(needed[cpu] - features)} for NUMBA_CPU_NAME={cpu}")
-    info, _ = _run_child(tmp_path, {"NUMBA_CPU_NAME": cpu})
-    assert info["cpu"] == cpu
-    if cpu == "generic":  # SSE2: psadbw on xmm, no VEX encoding, no ymm
-        assert info["psadbw"] >= 2 and info["vpsadbw"] == 0 and info["ymm"] == 0
-    else:
-        assert info["vpsadbw"] >= 2 and info["psadbw"] == 0 and info["ymm"] > 0
+    needed = {"avx512bw": {"avx512bw"}, "avx2": {"avx2"}, "sse2": set(), "portable": set()}
+    if not needed[isa] <= features:
+        pytest.skip(f"this CPU lacks {sorted(needed[isa] - features)} for the {isa} form")
+    env = {sk.ISA_ENV: isa}
+    if isa == "avx2":
+        env["NUMBA_CPU_FEATURES"] = _features_without_avx512()
+    elif isa in ("sse2", "portable"):
+        env["NUMBA_CPU_NAME"] = "generic"
+    info, _ = _run_child(tmp_path, env)
+    assert info["isa"] == isa
+    if isa == "avx512bw":
+        assert info["vpsadbw"] >= 2 and info["zmm"] > 0
+    elif isa == "avx2":
+        assert info["vpsadbw"] >= 2 and info["ymm"] > 0 and info["zmm"] == 0
+    else:  # SSE2: no VEX encoding, no ymm
+        assert info["vpsadbw"] == 0 and info["ymm"] == 0
+        if isa == "sse2":
+            assert info["psadbw"] >= 2
+
+
+@pytest.mark.skipif(not X86, reason="x86 only")
+def test_host_form_is_the_widest_the_cpu_has(tmp_path):
+    """Unforced, the kernel uses the widest packed SAD of this CPU, and numba's cache holds it."""
+    features = _host_features()
+    widest = "avx512bw" if "avx512bw" in features else "avx2" if "avx2" in features else "sse2"
+    info, _ = _run_child(tmp_path, {})
+    assert info["isa"] == widest and info["cache"] != "NullCache"
+
+
+def test_forced_form_is_checked():
+    assert sk.instruction_set("+avx2,-avx512bw", "x86_64") == "avx2"
+    assert sk.instruction_set("+avx2,+avx512bw", "x86_64") == "avx512bw"
+    assert sk.instruction_set("", "x86_64") == "sse2"
+    assert sk.instruction_set("+neon", "aarch64") == "portable"
+    env = dict(os.environ)
+    try:
+        os.environ[sk.ISA_ENV] = "avx2"
+        assert sk.instruction_set("+avx2", "x86_64") == "avx2"
+        with pytest.raises(ValueError, match="offers only sse2, portable"):
+            sk.instruction_set("-avx2", "x86_64")
+        os.environ[sk.ISA_ENV] = "avx1024"
+        with pytest.raises(ValueError, match="VPRSCALE_SAD_ISA='avx1024': expected one of"):
+            sk.instruction_set()
+    finally:
+        os.environ.clear()
+        os.environ.update(env)
+
+
+def test_a_wrong_kernel_raises_instead_of_answering(monkeypatch):
+    """The once-per-process check compares the compiled kernel with numpy: a kernel that gets
+    one sum wrong (as LLVM 22's generic form did on AVX-512) stops the first call."""
+    real = sk._sad_tiles
+
+    def off_by_one(q, r, out, span):
+        real(q, r, out, span)
+        out[1, 5] += 1
+
+    monkeypatch.setattr(sk, "_sad_tiles", off_by_one)
+    monkeypatch.setattr(sk, "_checked", False)
+    q = np.zeros((2, 8), dtype=np.uint8)
+    with pytest.raises(RuntimeError, match=r"gives wrong integers on this machine: 1 of \d+"):
+        sk.sad_matrix(q, q)
+    monkeypatch.setattr(sk, "_sad_tiles", real)
+    np.testing.assert_array_equal(sk.sad_matrix(q, q), np.zeros((2, 2)))  # checked, then used
 
 
 def test_no_writable_cache_still_works(tmp_path):

@@ -10,35 +10,43 @@ How it is computed (numba, ``parallel=True``, cached next to this file):
 - The rows are zero-padded to a multiple of :data:`WIDTH` bytes (a pad column contributes
   ``|0 - 0| = 0``), so the inner loop has no scalar tail.
 - The micro-kernel (:func:`_make_sad_1xn`) is written in LLVM IR: one query row against
-  :data:`N_REF` reference rows, one ``<32 x i8>`` load of the query per step reused for every
-  reference, each term ``abs(zext(q) - zext(r))`` added to a ``<32 x i32>`` accumulator, and the
-  accumulators reduced after the loop. This is the form that LLVM's x86 back end
-  (``X86PartialReduction``) turns into packed byte SADs: ``vpsadbw`` on 32 bytes (AVX2, also
-  used on AVX-512 machines) or two ``psadbw`` on 16 (SSE2); other targets get their own
-  absolute-difference instructions. numba's own loops do not reach that form: its integer
-  arithmetic is 64-bit, which the vectoriser keeps (8 bytes per step, no ``psadbw``).
+  :data:`N_REF` reference rows, one load of the query per step reused for every reference, and
+  on x86 the packed byte SAD instruction called by name: ``vpsadbw`` on 64 bytes (AVX-512BW),
+  on 32 (AVX2) or ``psadbw`` on 16 (SSE2, every x86-64), chosen from the features numba
+  compiles for (:func:`instruction_set`). Its 64-bit lanes are summed after the loop. Other
+  architectures get a generic vector form (``abs(zext(q) - zext(r))`` in 32-bit lanes) that
+  their back ends map to their own absolute-difference instructions. numba's own loops reach
+  neither: its integer arithmetic is 64-bit, which the vectoriser keeps (8 bytes per step).
+- Trust: before its first use in a process, :func:`sad_matrix` runs the compiled kernel on a
+  small case covering every code path and compares it with numpy; a compiler that gets it
+  wrong raises ``RuntimeError`` instead of giving wrong numbers. (LLVM 22 did, for the generic
+  form on AVX-512 machines; hence the named instructions.)
 - Blocking: the ``(Q, R)`` matrix is cut into tiles of :data:`TILE_QUERIES` x
   :data:`TILE_REFERENCES` pairs, shared by the threads (``prange``); inside a tile, a group of
   :data:`N_REF` references (8 KiB at 2048 pixels: L1) meets every query of the tile (128 KiB:
   L2) before the next group.
-- Integers: the vector lanes hold 32-bit sums, exact below ``2**31``; rows longer than
+- Integers: each span's sum is returned as 32 bits, exact below ``2**31``; rows longer than
   :data:`SPAN` pixels (``255 * SPAN < 2**31``) are summed span by span into an int64 result.
 
 The compiled code targets the host CPU (numba's default; ``NUMBA_CPU_NAME`` and
 ``NUMBA_CPU_FEATURES`` override it, and numba's cache keeps one entry per CPU). Where the cache
 directory next to this file is not writable numba uses its user-wide one; where neither is,
-the kernel is compiled uncached in every process.
+the kernel is compiled uncached in every process. ``VPRSCALE_SAD_ISA`` (``avx512bw``,
+``avx2``, ``sse2`` or ``portable``) forces one form where the target has it, uncached, for
+tests and benchmarks.
 """
 
 from __future__ import annotations
 
+import os
+import platform
 import threading
 
 import numba
 import numpy as np
 from numba import prange
 
-WIDTH = 32  # bytes per vector step of the micro-kernel
+WIDTH = 64  # rows are padded to a multiple of this (every micro-kernel step: 16, 32 or 64)
 N_REF = 4  # reference rows per micro-kernel call (register block; _sad_tiles stores 4)
 TILE_QUERIES = 64  # query rows per tile: 128 KiB of 2048-pixel rows, kept in L2
 TILE_REFERENCES = 128  # reference rows per tile
@@ -49,25 +57,117 @@ _WORK_PER_THREAD = 1 << 24  # abs-diffs (about a millisecond) below which anothe
 _LAUNCH_LOCK = threading.Lock()
 
 
-def _make_sad_1xn(n_ref: int, width: int = WIDTH):
+def target_features() -> str:
+    """The instruction-set features numba compiles for (``NUMBA_CPU_FEATURES``, else the host
+    CPU's, as numba's JIT target chooses them), in LLVM's ``+avx2,-avx512bw,...`` form."""
+    from numba.core.codegen import get_host_cpu_features
+
+    if numba.config.CPU_FEATURES is not None:
+        return numba.config.CPU_FEATURES
+    return get_host_cpu_features()
+
+
+def instruction_set(features: str | None = None, machine: str | None = None) -> str:
+    """The packed SAD the micro-kernel is built on for these target features: ``"avx512bw"``
+    (64 bytes per ``vpsadbw`` on zmm), ``"avx2"`` (32 on ymm), ``"sse2"`` (16 on xmm: every
+    x86-64), or ``"portable"`` (LLVM's generic vector IR, on other architectures); the form
+    ``VPRSCALE_SAD_ISA`` names instead, when set and the target has it."""
+    features = target_features() if features is None else features
+    machine = (platform.machine() if machine is None else machine).lower()
+    enabled = {f[1:] for f in features.split(",") if f.startswith("+")}
+    available = ["portable"]
+    if machine in ("x86_64", "amd64"):
+        available[:0] = [isa for isa in ("avx512bw", "avx2") if isa in enabled] + ["sse2"]
+    forced = _forced_isa()
+    if forced is None:
+        return available[0]
+    if forced not in available:
+        raise ValueError(
+            f"{ISA_ENV}={forced!r}, but the compiled-for target ({machine}, features "
+            f"{features or 'of its CPU name'}) offers only {', '.join(available)}"
+        )
+    return forced
+
+
+ISA_ENV = "VPRSCALE_SAD_ISA"
+ISAS = ("avx512bw", "avx2", "sse2", "portable")
+
+
+def _forced_isa() -> str | None:
+    """``VPRSCALE_SAD_ISA`` when set (one of :data:`ISAS`), else None."""
+    value = os.environ.get(ISA_ENV, "").strip().lower()
+    if not value:
+        return None
+    if value not in ISAS:
+        raise ValueError(f"{ISA_ENV}={value!r}: expected one of {', '.join(ISAS)} (or unset)")
+    return value
+
+
+# bytes per packed-SAD instruction, and LLVM's name for it
+_PSADBW = {
+    "avx512bw": (64, "llvm.x86.avx512.psad.bw.512"),
+    "avx2": (32, "llvm.x86.avx2.psad.bw"),
+    "sse2": (16, "llvm.x86.sse2.psad.bw"),
+}
+
+
+def _make_sad_1xn(n_ref: int):
     """A numba intrinsic ``sad(q, i, r, j, k0, m) -> UniTuple(int32, n_ref)``.
 
     ``sum_{k0 <= k < k0 + m} |q[i, k] - r[j + t, k]|`` for ``t = 0 .. n_ref - 1``, on 2-D uint8
-    arrays whose rows are contiguous; ``m`` must be a multiple of ``width`` and the sums below
-    ``2**31``. Nothing is checked here: the callers in this module guarantee it.
+    arrays whose rows are contiguous; ``m`` must be a multiple of :data:`WIDTH` and the sums
+    below ``2**31``. Nothing is checked here: the callers in this module guarantee it.
+
+    On x86 each step loads ``width`` bytes of the query once, reuses them for every reference,
+    and calls the packed SAD instruction itself (``llvm.x86.*.psad.bw``: ``width / 8`` exact
+    64-bit sums of 8 absolute differences each), adding into 64-bit lanes; the lanes are summed
+    after the loop. The instruction is named rather than left for LLVM to find: LLVM 22 (numba
+    0.68) turns the generic form, ``abs(zext(q) - zext(r))`` summed in 32-bit lanes, into wrong
+    integers when AVX-512 is enabled (measured on an AMD EPYC Zen 5, 2026-12-24: 3 of every 4
+    references off by up to 5%). Other architectures get that generic form (their own
+    absolute-difference instructions), and :func:`sad_matrix` checks the compiled kernel
+    against numpy once per process before trusting it.
     """
     from llvmlite import ir
     from numba.core import cgutils, types
     from numba.extending import intrinsic
 
     i1, i8, i32, i64 = ir.IntType(1), ir.IntType(8), ir.IntType(32), ir.IntType(64)
-    bytes_t, lanes_t = ir.VectorType(i8, width), ir.VectorType(i32, width)
 
     @intrinsic
     def sad_1xn(typingctx, q, i, r, j, k0, m):
         sig = types.UniTuple(types.int32, n_ref)(q, i, r, j, k0, m)
 
         def codegen(context, builder, signature, args):
+            isa = instruction_set(getattr(context.codegen(), "_tm_features", None))
+            if isa == "portable":
+                width = 32
+                bytes_t = ir.VectorType(i8, width)
+                lanes_t = ir.VectorType(i32, width)
+                abs_fn = cgutils.get_or_insert_function(
+                    builder.module,
+                    ir.FunctionType(lanes_t, [lanes_t, i1]),
+                    f"llvm.abs.v{width}i32",
+                )
+
+                def step(qv, rv):
+                    diff = builder.sub(
+                        builder.zext(qv, lanes_t), builder.zext(rv, lanes_t), flags=["nsw"]
+                    )
+                    return builder.call(abs_fn, [diff, ir.Constant(i1, 0)])
+
+            else:
+                width, name = _PSADBW[isa]
+                bytes_t = ir.VectorType(i8, width)
+                lanes_t = ir.VectorType(i64, width // 8)
+                psad = cgutils.get_or_insert_function(
+                    builder.module, ir.FunctionType(lanes_t, [bytes_t, bytes_t]), name
+                )
+
+                def step(qv, rv):
+                    return builder.call(psad, [qv, rv])
+
+            n_lanes = lanes_t.count
             qa = context.make_array(signature.args[0])(context, builder, args[0])
             ra = context.make_array(signature.args[2])(context, builder, args[2])
             qi, rj, k0, m = (
@@ -85,9 +185,6 @@ def _make_sad_1xn(n_ref: int, width: int = WIDTH):
             r_rows = [
                 row(r_data, builder.add(rj, ir.Constant(i64, t)), r_stride) for t in range(n_ref)
             ]
-            abs_fn = cgutils.get_or_insert_function(
-                builder.module, ir.FunctionType(lanes_t, [lanes_t, i1]), f"llvm.abs.v{width}i32"
-            )
             zero = ir.Constant(lanes_t, None)
             entry = builder.block
             loop = builder.append_basic_block("sad.loop")
@@ -105,13 +202,13 @@ def _make_sad_1xn(n_ref: int, width: int = WIDTH):
 
             def load(base):
                 ptr = builder.bitcast(builder.gep(base, [k]), bytes_t.as_pointer())
-                return builder.zext(builder.load(ptr, align=1), lanes_t)
+                return builder.load(ptr, align=1)
 
             qv = load(q_row)
-            sums = []
-            for acc, r_row in zip(accs, r_rows, strict=True):
-                diff = builder.sub(qv, load(r_row), flags=["nsw"])
-                sums.append(builder.add(acc, builder.call(abs_fn, [diff, ir.Constant(i1, 0)])))
+            sums = [
+                builder.add(acc, step(qv, load(r_row)))
+                for acc, r_row in zip(accs, r_rows, strict=True)
+            ]
             k_next = builder.add(k, ir.Constant(i64, width), flags=["nuw", "nsw"])
             k.add_incoming(k_next, loop)
             for acc, s in zip(accs, sums, strict=True):
@@ -120,20 +217,27 @@ def _make_sad_1xn(n_ref: int, width: int = WIDTH):
 
             builder.position_at_end(done)
             finals = []
-            for s in sums:
+            for s in sums:  # every phi first: they open the block
                 final = builder.phi(lanes_t)
                 final.add_incoming(zero, entry)
                 final.add_incoming(s, loop)
                 finals.append(final)
             out = []
-            for v in finals:  # horizontal sum: the shuffle pyramid LLVM's reductions use
-                half = width // 2
-                while half >= 1:
-                    lanes = [half + x if x < half else x for x in range(width)]
-                    mask = ir.Constant(ir.VectorType(i32, width), lanes)
-                    v = builder.add(v, builder.shuffle_vector(v, ir.Constant(lanes_t, None), mask))
+            for v in finals:
+                half = n_lanes // 2
+                while half >= 1:  # horizontal sum: a shuffle pyramid
+                    mask = [half + x if x < half else x for x in range(n_lanes)]
+                    v = builder.add(
+                        v,
+                        builder.shuffle_vector(
+                            v,
+                            ir.Constant(lanes_t, None),
+                            ir.Constant(ir.VectorType(i32, n_lanes), mask),
+                        ),
+                    )
                     half //= 2
-                out.append(builder.extract_element(v, ir.Constant(i32, 0)))
+                total = builder.extract_element(v, ir.Constant(i32, 0))
+                out.append(builder.trunc(total, i32) if total.type != i32 else total)
             return context.make_tuple(builder, signature.return_type, out)
 
         return sig, codegen
@@ -141,11 +245,11 @@ def _make_sad_1xn(n_ref: int, width: int = WIDTH):
     return sad_1xn
 
 
-def jit_parallel(fn):
-    """``numba.njit(parallel=True, cache=True, nogil=True)``; uncached where no cache directory
-    can be written (numba raises then instead of falling back)."""
+def jit_parallel(fn, cache: bool = True):
+    """``numba.njit(parallel=True, cache=cache, nogil=True)``; uncached where no cache
+    directory can be written (numba raises then instead of falling back)."""
     try:
-        return numba.njit(parallel=True, cache=True, nogil=True)(fn)
+        return numba.njit(parallel=True, cache=cache, nogil=True)(fn)
     except RuntimeError:  # "cannot cache function ...: no locator available"
         return numba.njit(parallel=True, cache=False, nogil=True)(fn)
 
@@ -154,7 +258,6 @@ _sad_1xn = _make_sad_1xn(N_REF)
 _sad_1x1 = _make_sad_1xn(1)
 
 
-@jit_parallel
 def _sad_tiles(q, r, out, span):
     """``out[i, j] += SAD(q[i], r[j])`` (``out`` zeroed by the caller) for padded rows (a
     multiple of ``WIDTH`` bytes, summed in spans of ``span`` bytes, a multiple of ``WIDTH``),
@@ -183,6 +286,9 @@ def _sad_tiles(q, r, out, span):
                 for i in range(i0, i1):
                     out[i, j] += _sad_1x1(q, i, r, j, k0, w)[0]
                 j += 1
+
+
+_sad_tiles = jit_parallel(_sad_tiles, cache=_forced_isa() is None)  # a forced form: uncached
 
 
 def pad_rows(x: np.ndarray) -> np.ndarray:
@@ -250,6 +356,51 @@ def _launch(q: np.ndarray, r: np.ndarray, out: np.ndarray, threads: int) -> None
     launch(_sad_tiles, n_threads, q, r, out, SPAN)
 
 
+_CHECK_LOCK = threading.Lock()
+_checked = False
+
+
+def check_kernel() -> None:
+    """Compare the compiled kernel with numpy on a small case covering all its paths (groups of
+    4 references and the 1-reference tail, several tiles, padded tails, several spans), once per
+    process; ``RuntimeError`` naming the compiled form and the compiler if any integer
+    differs."""
+    global _checked
+    if _checked:
+        return
+    with _CHECK_LOCK:
+        if _checked:
+            return
+        rng = np.random.default_rng(20261224)
+        n = 3 * WIDTH + 5
+        q = rng.integers(0, 256, (TILE_QUERIES + 3, n), dtype=np.uint8)
+        r = rng.integers(0, 256, (TILE_REFERENCES + 7, n), dtype=np.uint8)
+        q[:, ::5], r[:, 1::7] = 255, 0  # the extremes
+        r[-1] = q[0]
+        want = np.abs(q[:, None, :].astype(np.int32) - r[None].astype(np.int32)).sum(-1)
+        for span in (SPAN, WIDTH):  # one span per row; 64-byte spans summed
+            got = np.zeros(want.shape, dtype=np.int32)  # the specialisation sad_matrix uses
+            launch(_sad_tiles, 1, pad_rows(q), pad_rows(r), got, span)
+            if not np.array_equal(got, want):
+                import llvmlite
+
+                bad = int((got != want).sum())
+                raise RuntimeError(
+                    f"the compiled uint8 SAD kernel (form {instruction_set()!r}, CPU "
+                    f"{numba.config.CPU_NAME or _host_cpu_name()}, numba {numba.__version__}, "
+                    f"llvmlite {llvmlite.__version__}) gives wrong integers on this machine: "
+                    f"{bad} of {got.size} sums differ from numpy's. Force another form with "
+                    f"{ISA_ENV}=sse2 (or avx2), or report it"
+                )
+        _checked = True
+
+
+def _host_cpu_name() -> str:
+    import llvmlite.binding as ll
+
+    return ll.get_host_cpu_name()
+
+
 def sad_matrix(query_u8: np.ndarray, reference_u8: np.ndarray, threads: int = 1) -> np.ndarray:
     """Exact sums of absolute differences between every query row and every reference row.
 
@@ -273,6 +424,7 @@ def sad_matrix(query_u8: np.ndarray, reference_u8: np.ndarray, threads: int = 1)
     dtype = np.int32 if n <= _INT32_MAX_PIXELS else np.int64
     if n == 0 or q.shape[0] == 0 or r.shape[0] == 0:
         return np.zeros((q.shape[0], r.shape[0]), dtype=dtype)
+    check_kernel()
     out = np.zeros((q.shape[0], r.shape[0]), dtype=dtype)
     _launch(pad_rows(q), pad_rows(r), out, threads)
     return out
