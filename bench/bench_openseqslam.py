@@ -17,11 +17,13 @@ Also printed:
 - the uint8 SAD kernel (:mod:`vprscale.baselines.sadkernel`) alone, in G abs-diffs/s (``Q * R *
   n / seconds``), beside an estimated limit for this CPU: cores x bytes per packed-SAD
   instruction (64 with AVX-512BW, 32 with AVX2, 16 with SSE2, from the flags in /proc/cpuinfo)
-  x clock (``cpuinfo_max_freq`` in sysfs where there is one, else ``cpu MHz`` of /proc/cpuinfo),
-  assuming one ``vpsadbw`` per cycle per core, and the ratio of the two; the same per CPU-second
-  of this process against one core's limit (what a core does when it is not shared). Zen 1
-  (EPYC 7001) runs a 256-bit ``vpsadbw`` as two 128-bit halves, one per two cycles (measured):
-  half the assumed rate;
+  x packed SADs per cycle (``vendor_id``, ``cpu family`` and ``model`` of /proc/cpuinfo: 2 on
+  AMD Zen 2 and later, which have two ``vpsadbw`` pipes; 0.5 on Zen 1 (EPYC 7001), which runs a
+  256-bit ``vpsadbw`` as two 128-bit halves, one per two cycles (measured); 1 otherwise, as on
+  Intel's cores, which have one port for it) x clock (``cpuinfo_max_freq`` in sysfs where there
+  is one, else ``cpu MHz`` of /proc/cpuinfo, a VM's nominal clock, below any boost, so that the
+  ratio can overstate), and the ratio of the two; the same per CPU-second of this process
+  against one core's limit (what a core does when it is not shared);
 - the former faiss float32 L1 path of the OpenSeqSLAM difference matrix, timed in the same run,
   and whether both give the same matrix bit for bit;
 - the kernel's first call in this process (numba compiles it, or loads it from its cache), and
@@ -76,29 +78,52 @@ def _cpu_timed(fn, repeat: int) -> tuple[float, float]:
     return wall, cpu
 
 
+def _sad_per_cycle(vendor: str, family: int | None, model: int | None) -> tuple[float, str]:
+    """Packed SADs (``vpsadbw`` of the vector width) a core starts per cycle, and why: the
+    reciprocal throughputs of uops.info and AMD's and Intel's optimisation manuals."""
+    if vendor == "AuthenticAMD" and family is not None:
+        if family == 23 and (model or 0) < 0x30:  # Zen 1 / Zen+ (EPYC 7001): two 128-bit halves
+            return 0.5, "Zen 1 runs a 256-bit vpsadbw as two 128-bit halves: one per 2 cycles"
+        if family >= 23:  # Zen 2 (family 23, model >= 0x30), Zen 3 / Zen 4 (25), Zen 5 (26)
+            return 2.0, f"AMD family {family} (Zen 2 or later): two vpsadbw pipes, 2 per cycle"
+    return 1.0, "one vpsadbw per cycle per core assumed (Intel cores: one port)"
+
+
 def _cpu_limit(cores: int) -> tuple[float, str]:
-    """abs-diffs/s at one packed SAD per cycle per core, and how it was estimated."""
-    flags, mhz = set(), None
+    """abs-diffs/s at the core's packed-SAD rate (:func:`_sad_per_cycle`), and how it was
+    estimated."""
+    flags, mhz, vendor, family, model = set(), None, "", None, None
     with open("/proc/cpuinfo") as f:
         for line in f:
             key, _, value = line.partition(":")
-            if key.strip() == "flags" and not flags:
+            key = key.strip()
+            if key == "flags" and not flags:
                 flags = set(value.split())
-            elif key.strip() == "cpu MHz" and mhz is None:
+            elif key == "cpu MHz" and mhz is None:
                 mhz = float(value)
+            elif key == "vendor_id" and not vendor:
+                vendor = value.strip()
+            elif key == "cpu family" and family is None:
+                family = int(value)
+            elif key == "model" and model is None:
+                model = int(value)
     width, isa = (64, "AVX-512BW") if "avx512bw" in flags else (32, "AVX2")
     if "avx2" not in flags and "avx512bw" not in flags:
         width, isa = 16, "SSE2"
+    per_cycle, why = _sad_per_cycle(vendor, family, model)
     sysfs = Path("/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq")
     if sysfs.is_file():
         hz, clock = int(sysfs.read_text()) * 1e3, f"{sysfs} (max)"
     else:
-        hz, clock = (mhz or 0.0) * 1e6, '"cpu MHz" of /proc/cpuinfo (no cpufreq in sysfs)'
+        hz, clock = (
+            (mhz or 0.0) * 1e6,
+            '"cpu MHz" of /proc/cpuinfo (no cpufreq in sysfs: the nominal clock, below any boost)',
+        )
     text = (
-        f"{cores} cores x {width} B per packed SAD ({isa}) x {hz / 1e9:.3f} GHz from {clock}, "
-        f"one vpsadbw per cycle per core assumed"
+        f"{cores} cores x {width} B per packed SAD ({isa}) x {per_cycle:g} per cycle ({why}) x "
+        f"{hz / 1e9:.3f} GHz from {clock}"
     )
-    return cores * width * hz, text
+    return cores * width * per_cycle * hz, text
 
 
 _COLD = r"""
@@ -114,6 +139,7 @@ asm = sk._sad_tiles.inspect_asm(sk._sad_tiles.signatures[0])
 sad = re.findall(r"\t(v?psadbw)\t[^\n]*%([xyz]mm)", asm)
 import llvmlite.binding as ll
 print(json.dumps({"import": t1 - t0, "compile": t2 - t1, "cpu": ll.get_host_cpu_name(),
+                  "isa": sk.instruction_set(),
                   "sad": sorted({f"{a} {b}" for a, b in sad}), "n_sad": len(sad)}))
 """
 
@@ -258,7 +284,8 @@ def main(argv: list[str] | None = None) -> int:
         lambda: ss.difference_matrix(query_f32, reference_f32, conf["chunk_size"]), args.repeat
     )
     DD, times["contrast enhancement"] = _timed(
-        lambda: ss.enhance_contrast(D, conf["enhance_window"]), args.repeat
+        lambda: ss.enhance_contrast(D, conf["enhance_window"], num_threads=threads),
+        args.repeat,
     )
 
     def improved_search():
@@ -336,8 +363,8 @@ def main(argv: list[str] | None = None) -> int:
     if cold is not None:
         print(
             f"cold compile in a subprocess (empty cache): {cold['compile']:.2f} s after "
-            f"{cold['import']:.2f} s of imports; host CPU {cold['cpu']}; packed SADs in the "
-            f"kernel: {cold['n_sad']} ({', '.join(cold['sad']) or 'none'})"
+            f"{cold['import']:.2f} s of imports; host CPU {cold['cpu']}; form {cold['isa']}; "
+            f"packed SADs in the kernel: {cold['n_sad']} ({', '.join(cold['sad']) or 'none'})"
         )
     improved = results["improved (vprscale.baselines.seqslam)"]
     improved_total = sum(improved.values())

@@ -144,6 +144,66 @@ def test_enhance_contrast_matches_loop():
     assert out.min() == 0.0
 
 
+def test_enhance_contrast_numpy_threads_and_blocks_do_not_change_a_bit(monkeypatch):
+    rng = np.random.default_rng(4)
+    D = (rng.random((97, 300)) * 50).astype(np.float32)
+    one = ss._enhance_contrast_numpy(D, 10, num_threads=1)
+    monkeypatch.setattr(ss, "_BLOCK_ELEMENTS", 900)  # 3 rows per block: 33 blocks
+    assert len(ss.row_blocks(97, 300)) == 33
+    for threads in (1, 2, 5, None):
+        out = ss._enhance_contrast_numpy(D, 10, num_threads=threads)
+        assert np.array_equal(out.view(np.uint32), one.view(np.uint32)), threads
+
+
+def _bits(x: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(x).view(np.uint32)
+
+
+@pytest.mark.parametrize(
+    "shape, window",
+    [
+        ((1, 1), 10),
+        ((3, 5), 10),
+        ((7, 8), 2),
+        ((40, 127), 10),
+        ((33, 129), 4),
+        ((5, 1000), 0),
+        ((64, 3576), 10),
+        ((3, 20001), 20),
+    ],
+)
+def test_enhance_contrast_kernel_is_the_numpy_code_bit_for_bit(shape, window):
+    """The compiled kernel against the numpy code it replaced: every float32 bit equal, on
+    values of many magnitudes, whatever the threads (pairwise row means above 128 and 1024
+    references, numpy's split of odd lengths, one-element windows)."""
+    rng = np.random.default_rng(shape[1] * 31 + window)
+    scale = 10.0 ** rng.uniform(-3, 4, size=(shape[0], 1))
+    D = (rng.standard_normal(shape) * scale + 3 * scale).astype(np.float32)
+    expected = ss._enhance_contrast_numpy(D, window)
+    for threads in (1, 2, 3):
+        got = ss.enhance_contrast(D, window, num_threads=threads)
+        assert got.dtype == np.float32 and got.shape == shape
+        assert np.array_equal(_bits(got), _bits(expected)), (shape, window, threads)
+
+
+def test_enhance_contrast_kernel_flat_windows_nan_and_other_dtypes():
+    rng = np.random.default_rng(5)
+    D = rng.integers(0, 4, size=(20, 60)).astype(np.float32)  # many flat windows
+    D[3] = 7.0  # a constant row
+    D[5, 10:30] = 2.5  # a flat stretch
+    D[8, 4] = 1e9  # a huge value next to small ones
+    for x in (D, D.astype(np.float64), D.astype(np.int32), np.asfortranarray(D)):
+        assert np.array_equal(
+            _bits(ss.enhance_contrast(x, 10, num_threads=2)),
+            _bits(ss._enhance_contrast_numpy(x, 10)),
+        ), x.dtype
+    N = D.copy()
+    N[2, 7] = np.nan
+    got, expected = ss.enhance_contrast(N, 6), ss._enhance_contrast_numpy(N, 6)
+    assert np.array_equal(np.isnan(got), np.isnan(expected))
+    assert np.isnan(got).any()
+
+
 def test_enhance_contrast_constant_window_is_zero():
     D = np.ones((3, 12), dtype=np.float32)
     D[1, 6] = 0.0

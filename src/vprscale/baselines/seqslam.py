@@ -343,21 +343,22 @@ def run_blocks(fn, blocks: list[tuple[int, int]], num_threads: int | None) -> No
             list(pool.map(lambda b: fn(*b), blocks))
 
 
-def enhance_contrast(D: np.ndarray, window: int = 10) -> np.ndarray:
-    """OpenSeqSLAM's local contrast enhancement of a difference matrix (lower = better).
+def _contrast_windows(n_r: int, window: int):
+    """The windows of every reference index: bounds ``lo``, ``hi`` and ``1 / count``,
+    ``1 / (count - 1)`` (0 for one element)."""
+    half = window // 2
+    cols = np.arange(n_r)
+    lo = np.maximum(cols - half, 0)
+    hi = np.minimum(cols + half, n_r - 1) + 1
+    count = (hi - lo).astype(np.float64)
+    inv_count = 1.0 / count
+    inv_dof = np.where(count > 1, 1.0 / np.maximum(count - 1, 1), 0.0)
+    return lo, hi, inv_count, inv_dof
 
-    For every reference index ``r`` and query row ``q``::
 
-        win = D[q, max(0, r - window/2) : min(R - 1, r + window/2) + 1]
-        DD[q, r] = (D[q, r] - mean(win)) / std(win, ddof=1)
-
-    then ``DD -= DD.min()`` so that the minimum is 0. A window with zero standard deviation (or a
-    single element) gives 0. Window sums come from float64 cumulative sums along the reference
-    axis of the row-centred values, in row blocks (no loop over ``r``).
-
-    Returns:
-        ``(Q, R)`` float32.
-    """
+def _enhance(D: np.ndarray, window: int, fill) -> np.ndarray:
+    """The contrast enhancement's frame: the checks, ``fill(D, out, windows)`` (the enhanced
+    rows into ``out``, ``windows`` from :func:`_contrast_windows`), the shift by the minimum."""
     if not _is_int(window) or window < 0 or window % 2:
         raise ValueError(f"enhance_window must be an even integer >= 0; got {window!r}")
     D = np.asarray(D)
@@ -367,33 +368,71 @@ def enhance_contrast(D: np.ndarray, window: int = 10) -> np.ndarray:
     out = np.empty((n_q, n_r), dtype=np.float32)
     if D.size == 0:
         return out
-    half = window // 2
-    cols = np.arange(n_r)
-    lo = np.maximum(cols - half, 0)
-    hi = np.minimum(cols + half, n_r - 1) + 1
-    count = (hi - lo).astype(np.float64)
-    inv_count = 1.0 / count
-    inv_dof = np.where(count > 1, 1.0 / np.maximum(count - 1, 1), 0.0)
-
-    for b0, b1 in row_blocks(n_q, n_r):
-        x = D[b0:b1].astype(np.float64)
-        x -= x.mean(axis=1, keepdims=True)  # shift invariance: fewer cancellation errors
-        c1 = np.zeros((b1 - b0, n_r + 1))
-        c2 = np.zeros((b1 - b0, n_r + 1))
-        np.cumsum(x, axis=1, out=c1[:, 1:])
-        np.cumsum(x * x, axis=1, out=c2[:, 1:])
-        s1 = c1[:, hi] - c1[:, lo]
-        s2 = c2[:, hi] - c2[:, lo]
-        mean = s1 * inv_count
-        var = (s2 - s1 * mean) * inv_dof
-        # relative guard: a window of (numerically) identical values has no contrast
-        flat = var <= 1e-12 * (s2 * inv_count) + 1e-300
-        std = np.sqrt(np.where(flat, 1.0, var))
-        z = (x - mean) / std
-        z[flat] = 0.0
-        out[b0:b1] = z
+    fill(D, out, _contrast_windows(n_r, window))
     out -= out.min()
     return out
+
+
+def enhance_contrast(D: np.ndarray, window: int = 10, num_threads: int | None = 1) -> np.ndarray:
+    """OpenSeqSLAM's local contrast enhancement of a difference matrix (lower = better).
+
+    For every reference index ``r`` and query row ``q``::
+
+        win = D[q, max(0, r - window/2) : min(R - 1, r + window/2) + 1]
+        DD[q, r] = (D[q, r] - mean(win)) / std(win, ddof=1)
+
+    then ``DD -= DD.min()`` so that the minimum is 0. A window with zero standard deviation (or a
+    single element) gives 0. Window sums come from float64 running sums along the reference axis
+    of the row-centred values. Computed by the compiled kernel
+    (:func:`vprscale.baselines.contrastkernel.enhance_rows`) in up to ``num_threads`` threads
+    (None: one per core), bit for bit what :func:`_enhance_contrast_numpy` computes with numpy
+    whatever the threads.
+
+    Returns:
+        ``(Q, R)`` float32.
+    """
+
+    def fill(D: np.ndarray, out: np.ndarray, windows) -> None:
+        from vprscale.baselines.contrastkernel import enhance_rows
+
+        threads = num_threads or os.cpu_count() or 1
+        enhance_rows(np.ascontiguousarray(D), *windows, out, threads)
+
+    return _enhance(D, window, fill)
+
+
+def _enhance_contrast_numpy(
+    D: np.ndarray, window: int = 10, num_threads: int | None = 1
+) -> np.ndarray:
+    """:func:`enhance_contrast` in numpy (the reference the compiled kernel is checked against):
+    row blocks (no loop over ``r``) in up to ``num_threads`` threads; every row is computed
+    alone, in the same operations whatever the blocks or threads."""
+
+    def fill(D: np.ndarray, out: np.ndarray, windows) -> None:
+        lo, hi, inv_count, inv_dof = windows
+        n_q, n_r = D.shape
+
+        def block(b0: int, b1: int) -> None:
+            x = D[b0:b1].astype(np.float64)
+            x -= x.mean(axis=1, keepdims=True)  # shift invariance: fewer cancellation errors
+            c1 = np.zeros((b1 - b0, n_r + 1))
+            c2 = np.zeros((b1 - b0, n_r + 1))
+            np.cumsum(x, axis=1, out=c1[:, 1:])
+            np.cumsum(x * x, axis=1, out=c2[:, 1:])
+            s1 = c1[:, hi] - c1[:, lo]
+            s2 = c2[:, hi] - c2[:, lo]
+            mean = s1 * inv_count
+            var = (s2 - s1 * mean) * inv_dof
+            # relative guard: a window of (numerically) identical values has no contrast
+            flat = var <= 1e-12 * (s2 * inv_count) + 1e-300
+            std = np.sqrt(np.where(flat, 1.0, var))
+            z = (x - mean) / std
+            z[flat] = 0.0
+            out[b0:b1] = z
+
+        run_blocks(block, row_blocks(n_q, n_r), num_threads)
+
+    return _enhance(D, window, fill)
 
 
 # --------------------------------------------------------------------------------------------
@@ -561,7 +600,7 @@ def seqslam(
     Args:
         D: ``(Q, R)`` difference matrix from :func:`difference_matrix` (lower = better).
         conf: SeqSLAM config (see :data:`DEFAULT_CONF`).
-        num_threads: threads for the sequence search.
+        num_threads: threads for the contrast enhancement and the sequence search.
 
     Returns:
         ``similarity``: ``(Q, R)`` float32 negated sequence costs (higher = better); impossible
@@ -571,7 +610,7 @@ def seqslam(
         [0, 1], higher = more confident (module docstring, (g)).
     """
     conf = merge_conf(conf)
-    DD = enhance_contrast(D, conf["enhance_window"])
+    DD = enhance_contrast(D, conf["enhance_window"], num_threads=num_threads)
     costs = sequence_costs(DD, conf, num_threads=num_threads)
     del DD
     best, confidence = match_confidence(costs, conf["match_window"])
