@@ -183,6 +183,14 @@ def test_curation_report_and_training_outputs(deep_run):
             assert not (deep_run / "results/models" / model / name).exists(), (model, name)
 
 
+def test_a_second_run_of_a_config_with_scaling_has_nothing_to_do(deep_run):
+    """The scaling table (results/tables/scaling.csv, which reads auc.csv) is not merged into
+    auc.csv: it was, so every later run of such a config reran the merge, which then failed."""
+    assert (deep_run / "results/tables/scaling.csv").is_file()
+    dry = snakemake(deep_run, "-n")
+    assert "Nothing to be done" in dry.stdout + dry.stderr, dry.stdout + dry.stderr
+
+
 def test_a_changed_training_setting_reruns_training_and_what_follows_only(deep_run):
     config = yaml.safe_load((deep_run / "config.yaml").read_text())
     config["models"]["hybridnet"]["train"] = {"iterations": 6}

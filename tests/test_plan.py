@@ -190,6 +190,26 @@ def test_resolve_names_the_key_of_a_bad_config():
     config["datasets"]["auc"] = config["datasets"].pop("synthetic")
     with pytest.raises(ConfigError, match="dataset name 'auc' is reserved"):
         resolve(config)
+    config = default_config()
+    config["datasets"]["scaling"] = config["datasets"].pop("synthetic")
+    with pytest.raises(ConfigError, match="dataset name 'scaling' is reserved.*scaling study"):
+        resolve(config)
+
+
+def test_the_merge_reads_dataset_tables_only(tmp_path, monkeypatch):
+    """auc.csv merges this config's dataset tables and those other configs left, never itself
+    or the scaling study's table (which reads auc.csv: merging it failed every later run of a
+    config with scaling:, "not a dataset table")."""
+    monkeypatch.chdir(tmp_path)
+    tables = tmp_path / "results" / "tables"
+    tables.mkdir(parents=True)
+    for name in ("auc", "scaling", "gardens_point", ".hidden"):
+        (tables / f"{name}.csv").write_text("x\n")
+    plan = resolve(default_config())
+    assert plan.merged_tables() == [
+        "results/tables/synthetic.csv",
+        "results/tables/gardens_point.csv",
+    ]
 
 
 def test_readme_lists_every_rule_how_it_runs_and_its_function():

@@ -55,6 +55,14 @@ from vprscale.synthetic.fractals import merge_fractal_conf
 
 TABLES = Path("results/tables")
 MERGED_TABLE = TABLES / "auc.csv"
+# the scaling study's table (rule scaling_table), beside the dataset tables but not one of them
+SCALING_TABLE = TABLES / "scaling.csv"
+# results/tables/<name>.csv that are not a dataset's table (never merged; their names are
+# reserved as dataset names), and what each is
+NOT_DATASET_TABLES = {
+    MERGED_TABLE: "the merged table of all datasets",
+    SCALING_TABLE: "the scaling study's table",
+}
 # the PR figure of a pair shows the pixel methods and every model at this row (layer, encoder)
 FIGURE_ROWS = (("conv5", "none"),)
 # frames assumed for a downloaded traverse whose count the registry does not give
@@ -263,13 +271,16 @@ class Plan:
 
     def merged_tables(self) -> list[str]:
         """The dataset tables that auc.csv merges: this config's, then every other dataset table
-        that runs of other configs left in results/tables/ (sorted). All are declared inputs, so
-        that a new, updated or deleted dataset table reruns the merge."""
+        that runs of other configs left in results/tables/ (sorted), never auc.csv itself or the
+        scaling study's table (which reads auc.csv). All are declared inputs, so that a new,
+        updated or deleted dataset table reruns the merge."""
         own = [str(TABLES / f"{d}.csv") for d in self.datasets]
         others = sorted(
             str(p)
             for p in TABLES.glob("*.csv")
-            if p.stem not in self.datasets and p != MERGED_TABLE and not p.name.startswith(".")
+            if p.stem not in self.datasets
+            and p not in NOT_DATASET_TABLES
+            and not p.name.startswith(".")
         )
         return own + others
 
@@ -358,7 +369,7 @@ class Plan:
         if not self.scaling:
             return []
         return [
-            "results/tables/scaling.csv",
+            str(SCALING_TABLE),
             "results/tables/scaling.md",
             "results/figures/scaling.png",
         ]
@@ -761,12 +772,12 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
     """
     try:
         validate_config(config, schema)
-        if MERGED_TABLE.stem in config["datasets"]:
-            raise ConfigError(
-                f"dataset name {MERGED_TABLE.stem!r} is reserved: {MERGED_TABLE} is the merged "
-                "table of all datasets (results/tables/{dataset}.csv is one dataset's); rename "
-                "the dataset"
-            )
+        for table, what in NOT_DATASET_TABLES.items():
+            if table.stem in config["datasets"]:
+                raise ConfigError(
+                    f"dataset name {table.stem!r} is reserved: {table} is {what} "
+                    "(results/tables/{dataset}.csv is one dataset's); rename the dataset"
+                )
         subsets = expand_scaling(config)
         check_models(config, set(subsets))
         curate, train = _merge_stage_confs(config)
