@@ -13,7 +13,8 @@
 # models' train: entries), trained again from the start (a finished run keeps no checkpoint).
 #
 # Cost on a 2-core CPU (the budget: about 90 minutes): rendering ~16k images, curation, about
-# 6,000 SGD iterations of 25 at 127 px in all, then the evaluation. On a GPU, the paper's
+# 6,000 SGD iterations of 25 at 127 px in all, then the evaluation; measured: 77 min 42 s for its
+# 627 jobs on a 2-core AMD EPYC (Zen 3), 9.8 GB under results/. On a GPU, the paper's
 # schedule is train: {iterations: 120000, batch_size: 50, lr: 0.01, lr_step: 60000} with the
 # models' input_size: 227 (see README, "Several GPUs").
 
