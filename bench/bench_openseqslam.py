@@ -381,7 +381,9 @@ def main(argv: list[str] | None = None) -> int:
         f"{t_l1_kernel:.3f} s = {l1_work / t_l1_kernel / 1e9:.1f} G abs-diffs/s, faiss "
         f"{t_l1_faiss:.3f} s ({t_l1_faiss / t_l1_kernel:.1f}x); bit-identical entries {l1_same} "
         f"of {args.n * args.n}: {l1_same == args.n * args.n}; faiss SIMD level "
-        f"{faiss.SIMDConfig.get_level_name()}; kernel's first call {l1_first_call:.2f} s "
+        f"{faiss.SIMDConfig.get_level_name()} (the kernel reproduces faiss's AVX2 order; faiss "
+        f"agrees with it bit for bit only at level AVX2, e.g. FAISS_SIMD_LEVEL=AVX2); kernel's "
+        f"first call {l1_first_call:.2f} s "
         f"({l1_origin})"
     )
     print(

@@ -69,11 +69,12 @@ NR = 4  # references per micro-kernel call
 SPAN = 768  # floats of each row per micro-kernel call (a multiple of LANES): 3 KiB
 TILE_QUERIES = 64  # query rows per tile: 192 KiB of spans, kept in L2
 TILE_REFERENCES = 64  # reference rows per tile
+MINUS_ONE = np.float32(-1.0)  # passed at run time: see _make_l1_acc
 _WORK_PER_THREAD = 1 << 24  # abs-diffs (a few milliseconds) below which another thread only waits
 
 
 def _make_l1_acc(mq: int, nr: int):
-    """A numba intrinsic ``l1_acc(q, i, r, j, k0, nb, acc, a0, ld)``.
+    """A numba intrinsic ``l1_acc(q, i, r, j, k0, nb, acc, a0, ld, minus_one)``.
 
     For ``t < mq``, ``u < nr``: ``acc[a0 + t * ld + u, :] += |q[i + t, c] - r[j + u, c]|`` for
     the blocks ``c = k0 + 8b .. k0 + 8b + 7``, ``b = 0 .. nb - 1`` in order, every lane of
@@ -89,8 +90,8 @@ def _make_l1_acc(mq: int, nr: int):
     vec_t = ir.VectorType(f32, LANES)
 
     @intrinsic
-    def l1_acc(typingctx, q, i, r, j, k0, nb, acc, a0, ld):
-        sig = types.none(q, i, r, j, k0, nb, acc, a0, ld)
+    def l1_acc(typingctx, q, i, r, j, k0, nb, acc, a0, ld, minus_one):
+        sig = types.none(q, i, r, j, k0, nb, acc, a0, ld, minus_one)
 
         def codegen(context, builder, signature, args):
             qa = context.make_array(signature.args[0])(context, builder, args[0])
@@ -127,6 +128,21 @@ def _make_l1_acc(mq: int, nr: int):
             fabs = cgutils.get_or_insert_function(
                 builder.module, ir.FunctionType(vec_t, [vec_t]), f"llvm.fabs.v{LANES}f32"
             )
+            # q - r as fmuladd(r, minus_one, q): fused, one rounding of q + (-r); unfused, the
+            # exact -r then that addition; either way the float32 q - r, bit for bit. It puts
+            # the subtraction on the FMA (or multiply) pipes and leaves the adders to the sums
+            # (up to 4/3 the rate where two FP adds per element bound the loop). minus_one is
+            # the caller's run-time -1.0, so that LLVM cannot fold it back into a subtraction.
+            fma = cgutils.get_or_insert_function(
+                builder.module,
+                ir.FunctionType(vec_t, [vec_t, vec_t, vec_t]),
+                f"llvm.fmuladd.v{LANES}f32",
+            )
+            i32 = ir.IntType(32)
+            m1 = context.cast(builder, args[9], signature.args[9], types.float32)
+            m1 = builder.insert_element(ir.Constant(vec_t, None), m1, ir.Constant(i32, 0))
+            zeros = ir.Constant(ir.VectorType(i32, LANES), [0] * LANES)
+            m1 = builder.shuffle_vector(m1, ir.Constant(vec_t, None), zeros)
             start = [builder.load(p, align=4) for p in acc_ptrs]
             entry = builder.block
             loop = builder.append_basic_block("l1.loop")
@@ -153,7 +169,7 @@ def _make_l1_acc(mq: int, nr: int):
                 rv = load(r_rows[u])
                 for t in range(mq):
                     n = t * nr + u
-                    diff = builder.call(fabs, [builder.fsub(qv[t], rv)])
+                    diff = builder.call(fabs, [builder.call(fma, [rv, m1, qv[t]])])
                     sums[n] = builder.fadd(accs[n], diff)
             b_next = builder.add(b, ir.Constant(i64, 1), flags=["nuw", "nsw"])
             b.add_incoming(b_next, loop)
@@ -184,7 +200,7 @@ _l1_acc_1x1 = _make_l1_acc(1, 1)
 
 
 @jit_parallel
-def _l1_tiles(q, r, out, negate, span, tile_q, tile_r):
+def _l1_tiles(q, r, out, negate, span, tile_q, tile_r, minus_one):
     """``out[i, j] = L1(q[i], r[j])`` (``-L1`` with ``negate``) in faiss's AVX2 order, in tiles
     of ``tile_q`` x ``tile_r`` pairs in parallel; the micro-kernels sum ``span`` floats (a
     multiple of 8) per call."""
@@ -211,15 +227,15 @@ def _l1_tiles(q, r, out, negate, span, tile_q, tile_r):
                     a = (i - i0) * ld + (j - j0)
                     if i + MQ <= i1:
                         if u == NR:
-                            _l1_acc_2x4(q, i, r, j, k0, nb, acc, a, ld)
+                            _l1_acc_2x4(q, i, r, j, k0, nb, acc, a, ld, minus_one)
                         else:
-                            _l1_acc_2x1(q, i, r, j, k0, nb, acc, a, ld)
+                            _l1_acc_2x1(q, i, r, j, k0, nb, acc, a, ld, minus_one)
                         i += MQ
                     else:
                         if u == NR:
-                            _l1_acc_1x4(q, i, r, j, k0, nb, acc, a, ld)
+                            _l1_acc_1x4(q, i, r, j, k0, nb, acc, a, ld, minus_one)
                         else:
-                            _l1_acc_1x1(q, i, r, j, k0, nb, acc, a, ld)
+                            _l1_acc_1x1(q, i, r, j, k0, nb, acc, a, ld, minus_one)
                         i += 1
                 j += u
         for i in range(i0, i1):
@@ -251,7 +267,7 @@ def _launch(q: np.ndarray, r: np.ndarray, out: np.ndarray, negate: bool, threads
     n_r = r.shape[0]
     tiles = -(-n_q // TILE_QUERIES) * -(-n_r // TILE_REFERENCES)
     n_threads = kernel_threads(threads, tiles, n_q * n_r * max(d, 1), _WORK_PER_THREAD)
-    launch(_l1_tiles, n_threads, q, r, out, negate, SPAN, TILE_QUERIES, TILE_REFERENCES)
+    launch(_l1_tiles, n_threads, q, r, out, negate, SPAN, TILE_QUERIES, TILE_REFERENCES, MINUS_ONE)
 
 
 def _rows(x: np.ndarray, name: str) -> np.ndarray:
