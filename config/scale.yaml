@@ -14,9 +14,9 @@
 #
 # Cost on a 2-core CPU (the budget: about 90 minutes): rendering ~16k images, curation, about
 # 6,000 SGD iterations of 25 at 127 px in all, then the evaluation; measured: 77 min 42 s for its
-# 627 jobs on a 2-core AMD EPYC (Zen 3), 9.8 GB under results/. On a GPU, the paper's
-# schedule is train: {iterations: 120000, batch_size: 50, lr: 0.01, lr_step: 60000} with the
-# models' input_size: 227 (see README, "Several GPUs").
+# 627 jobs on a 2-core AMD EPYC (Zen 3), 30 min 44 s on a Zen 5 (AVX-512), 9.8 GB under results/.
+# On a GPU, the paper's schedule is train: {iterations: 120000, batch_size: 50, lr: 0.01,
+# lr_step: 60000} with the models' input_size: 227 (see README, "Several GPUs").
 
 datasets:
   synthetic:                      # the offline route benchmark, as in config.yaml
