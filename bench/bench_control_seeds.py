@@ -5,7 +5,8 @@ model: the yardstick for "trained beats control".
                                         [--seeds 10] [--layer conv5] [--metric auc]
 
 Run it in a finished run's directory (it reads ``results/`` and ``resources/``). For ``--model``
-(a model with ``train_on:`` a webcam archive with held-out cameras), it builds the model's
+(a model of the config, the scaling study's included, trained on a webcam archive with
+held-out cameras), it builds the model's
 random-init network (its network, input size, ``init`` and front end, with no ``init_from`` or
 ``caffemodel``) for seeds 0 .. ``--seeds`` - 1, scores each on the archive's held-out places
 exactly as training's validation does (:class:`vprscale.deep.train.places.PlaceValidation`: one
@@ -74,17 +75,26 @@ def main(argv: list[str] | None = None) -> int:
     from vprscale.deep.train.places import PlaceValidation
 
     torch.set_num_threads(max(1, torch.get_num_threads()))
+    from vprscale.config import ConfigError
+    from vprscale.plan import resolve
+
     config = merged_config(args.configfile)
-    if args.model not in config.get("models", {}):
-        sys.exit(f"error: --model {args.model!r} is not in models: of {args.configfile}")
+    files = ", ".join(map(str, args.configfile))
+    try:
+        plan = resolve(config)  # as the workflow resolves it: defaults, the scaling study's models
+    except ConfigError as err:
+        sys.exit(f"error: {files}: {err}")
+    if args.model not in config["models"]:
+        sys.exit(f"error: --model {args.model!r} is not a model of {files}")
     mconf = model_conf(config, args.model)
     spec = model_specs(config)[args.model]
-    if not spec.train_on:
-        sys.exit(f"error: models.{args.model} has no train_on: no held-out places to score on")
-    manifest = Path("resources/webcams") / spec.train_on / "manifest.json"
+    holdout = plan.holdout_file(spec.train_on) if spec.train_on else None
+    if holdout is None:
+        sys.exit(f"error: models.{args.model} trains on no archive with held-out places")
+    manifest = Path(holdout)
     if not manifest.is_file():
         sys.exit(f"error: {manifest} not found: run the workflow (its generate_webcams) first")
-    size = int(config.get("curate", {}).get("size", 256))
+    size = int(plan.curate_conf["size"])
     resize = resize_for(spec.input_size)
     transform = CaffeTransform(
         spec.input_size, network_mean(spec.network), False, resize, spec.input_norm, None
