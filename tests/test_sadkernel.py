@@ -289,7 +289,8 @@ def test_forced_form_is_checked():
 
 def test_a_wrong_kernel_raises_instead_of_answering(monkeypatch):
     """The once-per-process check compares the compiled kernel with numpy: a kernel that gets
-    one sum wrong (as LLVM 22's generic form did on AVX-512) stops the first call."""
+    one sum wrong (as LLVM 22's generic form did on AVX-512) stops the first call, for each
+    result dtype's specialisation."""
     real = sk._sad_tiles
 
     def off_by_one(q, r, out, span):
@@ -297,12 +298,15 @@ def test_a_wrong_kernel_raises_instead_of_answering(monkeypatch):
         out[1, 5] += 1
 
     monkeypatch.setattr(sk, "_sad_tiles", off_by_one)
-    monkeypatch.setattr(sk, "_checked", False)
+    monkeypatch.setattr(sk, "_checked", set())
     q = np.zeros((2, 8), dtype=np.uint8)
     with pytest.raises(RuntimeError, match=r"gives wrong integers on this machine: 1 of \d+"):
         sk.sad_matrix(q, q)
+    with pytest.raises(RuntimeError, match=r"1 of \d+ sums differ from numpy's \(int64"):
+        sk.check_kernel(np.int64)  # long rows' specialisation: checked on its own
     monkeypatch.setattr(sk, "_sad_tiles", real)
     np.testing.assert_array_equal(sk.sad_matrix(q, q), np.zeros((2, 2)))  # checked, then used
+    assert sk._checked == {"int32"}  # int64 is checked when a call first needs it
 
 
 def test_no_writable_cache_still_works(tmp_path):

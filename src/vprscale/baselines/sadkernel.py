@@ -57,6 +57,20 @@ _WORK_PER_THREAD = 1 << 24  # abs-diffs (about a millisecond) below which anothe
 _LAUNCH_LOCK = threading.Lock()
 
 
+ISA_ENV = "VPRSCALE_SAD_ISA"
+ISAS = ("avx512bw", "avx2", "sse2", "portable")
+
+
+def _forced_isa() -> str | None:
+    """``VPRSCALE_SAD_ISA`` when set (one of :data:`ISAS`), else None."""
+    value = os.environ.get(ISA_ENV, "").strip().lower()
+    if not value:
+        return None
+    if value not in ISAS:
+        raise ValueError(f"{ISA_ENV}={value!r}: expected one of {', '.join(ISAS)} (or unset)")
+    return value
+
+
 def target_features() -> str:
     """The instruction-set features numba compiles for (``NUMBA_CPU_FEATURES``, else the host
     CPU's, as numba's JIT target chooses them), in LLVM's ``+avx2,-avx512bw,...`` form."""
@@ -89,22 +103,8 @@ def instruction_set(features: str | None = None, machine: str | None = None) -> 
     return forced
 
 
-ISA_ENV = "VPRSCALE_SAD_ISA"
-ISAS = ("avx512bw", "avx2", "sse2", "portable")
-
-
-def _forced_isa() -> str | None:
-    """``VPRSCALE_SAD_ISA`` when set (one of :data:`ISAS`), else None."""
-    value = os.environ.get(ISA_ENV, "").strip().lower()
-    if not value:
-        return None
-    if value not in ISAS:
-        raise ValueError(f"{ISA_ENV}={value!r}: expected one of {', '.join(ISAS)} (or unset)")
-    return value
-
-
 # bytes per packed-SAD instruction, and LLVM's name for it
-_PSADBW = {
+PSADBW = {
     "avx512bw": (64, "llvm.x86.avx512.psad.bw.512"),
     "avx2": (32, "llvm.x86.avx2.psad.bw"),
     "sse2": (16, "llvm.x86.sse2.psad.bw"),
@@ -157,7 +157,7 @@ def _make_sad_1xn(n_ref: int):
                     return builder.call(abs_fn, [diff, ir.Constant(i1, 0)])
 
             else:
-                width, name = _PSADBW[isa]
+                width, name = PSADBW[isa]
                 bytes_t = ir.VectorType(i8, width)
                 lanes_t = ir.VectorType(i64, width // 8)
                 psad = cgutils.get_or_insert_function(
@@ -357,19 +357,20 @@ def _launch(q: np.ndarray, r: np.ndarray, out: np.ndarray, threads: int) -> None
 
 
 _CHECK_LOCK = threading.Lock()
-_checked = False
+_checked: set[str] = set()  # the result dtypes (compiled specialisations) checked so far
 
 
-def check_kernel() -> None:
-    """Compare the compiled kernel with numpy on a small case covering all its paths (groups of
-    4 references and the 1-reference tail, several tiles, padded tails, several spans), once per
-    process; ``RuntimeError`` naming the compiled form and the compiler if any integer
+def check_kernel(dtype=np.int32) -> None:
+    """Compare the kernel compiled for ``dtype`` results (int32, or int64 for long rows: each its
+    own specialisation) with numpy on a small case covering all its paths (groups of 4
+    references and the 1-reference tail, several tiles, padded tails, several spans), once per
+    process and dtype; ``RuntimeError`` naming the compiled form and the compiler if any integer
     differs."""
-    global _checked
-    if _checked:
+    key = np.dtype(dtype).name
+    if key in _checked:
         return
     with _CHECK_LOCK:
-        if _checked:
+        if key in _checked:
             return
         rng = np.random.default_rng(20261224)
         n = 3 * WIDTH + 5
@@ -379,7 +380,7 @@ def check_kernel() -> None:
         r[-1] = q[0]
         want = np.abs(q[:, None, :].astype(np.int32) - r[None].astype(np.int32)).sum(-1)
         for span in (SPAN, WIDTH):  # one span per row; 64-byte spans summed
-            got = np.zeros(want.shape, dtype=np.int32)  # the specialisation sad_matrix uses
+            got = np.zeros(want.shape, dtype=dtype)  # the specialisation sad_matrix will use
             launch(_sad_tiles, 1, pad_rows(q), pad_rows(r), got, span)
             if not np.array_equal(got, want):
                 import llvmlite
@@ -389,10 +390,10 @@ def check_kernel() -> None:
                     f"the compiled uint8 SAD kernel (form {instruction_set()!r}, CPU "
                     f"{numba.config.CPU_NAME or _host_cpu_name()}, numba {numba.__version__}, "
                     f"llvmlite {llvmlite.__version__}) gives wrong integers on this machine: "
-                    f"{bad} of {got.size} sums differ from numpy's. Force another form with "
-                    f"{ISA_ENV}=sse2 (or avx2), or report it"
+                    f"{bad} of {got.size} sums differ from numpy's ({key} results). Force "
+                    f"another form with {ISA_ENV}=sse2 (or avx2), or report it"
                 )
-        _checked = True
+        _checked.add(key)
 
 
 def _host_cpu_name() -> str:
@@ -424,7 +425,7 @@ def sad_matrix(query_u8: np.ndarray, reference_u8: np.ndarray, threads: int = 1)
     dtype = np.int32 if n <= _INT32_MAX_PIXELS else np.int64
     if n == 0 or q.shape[0] == 0 or r.shape[0] == 0:
         return np.zeros((q.shape[0], r.shape[0]), dtype=dtype)
-    check_kernel()
+    check_kernel(dtype)
     out = np.zeros((q.shape[0], r.shape[0]), dtype=dtype)
     _launch(pad_rows(q), pad_rows(r), out, threads)
     return out
