@@ -16,7 +16,8 @@ Also printed:
 
 - the uint8 SAD kernel (:mod:`vprscale.baselines.sadkernel`) alone, in G abs-diffs/s (``Q * R *
   n / seconds``), beside an estimated limit for this CPU: cores x bytes per packed-SAD
-  instruction (64 with AVX-512BW, 32 with AVX2, 16 with SSE2, from the flags in /proc/cpuinfo)
+  instruction of the form the kernel is compiled in (64 with AVX-512BW, 32 with AVX2, 16 with
+  SSE2: :func:`vprscale.baselines.sadkernel.instruction_set`, so NUMBA_CPU_FEATURES counts)
   x packed SADs per cycle (``vendor_id``, ``cpu family`` and ``model`` of /proc/cpuinfo: 2 on
   AMD Zen 2 and later, which have two ``vpsadbw`` pipes; 0.5 on Zen 1 (EPYC 7001), which runs a
   256-bit ``vpsadbw`` as two 128-bit halves, one per two cycles (measured); 1 otherwise, as on
@@ -92,14 +93,12 @@ def _sad_per_cycle(vendor: str, family: int | None, model: int | None) -> tuple[
 def _cpu_limit(cores: int) -> tuple[float, str]:
     """abs-diffs/s at the core's packed-SAD rate (:func:`_sad_per_cycle`), and how it was
     estimated."""
-    flags, mhz, vendor, family, model = set(), None, "", None, None
+    mhz, vendor, family, model = None, "", None, None
     with open("/proc/cpuinfo") as f:
         for line in f:
             key, _, value = line.partition(":")
             key = key.strip()
-            if key == "flags" and not flags:
-                flags = set(value.split())
-            elif key == "cpu MHz" and mhz is None:
+            if key == "cpu MHz" and mhz is None:
                 mhz = float(value)
             elif key == "vendor_id" and not vendor:
                 vendor = value.strip()
@@ -107,9 +106,12 @@ def _cpu_limit(cores: int) -> tuple[float, str]:
                 family = int(value)
             elif key == "model" and model is None:
                 model = int(value)
-    width, isa = (64, "AVX-512BW") if "avx512bw" in flags else (32, "AVX2")
-    if "avx2" not in flags and "avx512bw" not in flags:
-        width, isa = 16, "SSE2"
+    from vprscale.baselines import sadkernel as sk
+
+    # the form the kernel is compiled in (the CPU's widest, unless NUMBA_CPU_FEATURES or
+    # VPRSCALE_SAD_ISA say otherwise), not what /proc/cpuinfo's flags would allow
+    isa = sk.instruction_set()
+    width = sk.PSADBW[isa][0] if isa in sk.PSADBW else 32  # portable: 32-byte vectors
     per_cycle, why = _sad_per_cycle(vendor, family, model)
     sysfs = Path("/sys/devices/system/cpu/cpu0/cpufreq/cpuinfo_max_freq")
     if sysfs.is_file():
