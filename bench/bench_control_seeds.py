@@ -29,19 +29,17 @@ import yaml
 
 
 def merged_config(files: list[Path]) -> dict:
-    """The config files merged as Snakemake merges ``--configfile``s (later keys win, nested
-    mappings merged)."""
-
-    def merge(a: dict, b: dict) -> dict:
-        out = dict(a)
-        for k, v in b.items():
-            out[k] = merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-        return out
+    """The config files merged as Snakemake merges ``--configfile``s (its own
+    ``snakemake.utils.update_config``: later keys win, nested mappings merged)."""
+    from snakemake.utils import update_config
 
     config: dict = {}
     for f in files:
-        with open(f) as fh:
-            config = merge(config, yaml.safe_load(fh) or {})
+        try:
+            with open(f) as fh:
+                update_config(config, yaml.safe_load(fh) or {})
+        except (OSError, yaml.YAMLError) as err:
+            sys.exit(f"error: config file {f}: {err}")
     return config
 
 
@@ -66,6 +64,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--layer", default="conv5")
     ap.add_argument("--metric", choices=("auc", "r1"), default="auc")
     args = ap.parse_args(argv)
+    if args.seeds < 1:
+        ap.error(f"--seeds must be at least 1; got {args.seeds}")
 
     import torch
 
@@ -88,6 +88,11 @@ def main(argv: list[str] | None = None) -> int:
         sys.exit(f"error: --model {args.model!r} is not a model of {files}")
     mconf = model_conf(config, args.model)
     spec = model_specs(config)[args.model]
+    if spec.mean_file or spec.caffemodel:
+        sys.exit(
+            f"error: models.{args.model} reads a mean file or a caffemodel; this bench scores "
+            "with the network's per-channel mean only, so its numbers would not be training's"
+        )
     holdout = plan.holdout_file(spec.train_on) if spec.train_on else None
     if holdout is None:
         sys.exit(f"error: models.{args.model} trains on no archive with held-out places")
