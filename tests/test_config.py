@@ -119,5 +119,11 @@ def test_every_shipped_config_resolves(name, monkeypatch):
         with pytest.raises(ConfigError, match=r"3 local folders are missing(.|\n)*webcams.sped"):
             resolve(yaml.safe_load(text))
         return
-    plan = resolve(yaml.safe_load(text))
+    config = yaml.safe_load(text)
+    if text.startswith("# Overlay"):  # used beside another config: resolved over the default
+        from snakemake.utils import update_config
+
+        overlay, config = config, yaml.safe_load((REPO / "config" / "config.yaml").read_text())
+        update_config(config, overlay)
+    plan = resolve(config)
     assert plan.pairs

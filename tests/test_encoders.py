@@ -273,7 +273,8 @@ ENC_CONFIG = {
         }
     },
     "models": {
-        "amosnet_random": {"network": "amosnet", "input_size": 99, "seed": 1},
+        # two seeds: amosnet_random (seed 1) and amosnet_random_seed5, pooled in the reader tables
+        "amosnet_random": {"network": "amosnet", "input_size": 99, "seeds": [1, 5]},
         "caffenet_random": {"network": "caffenet", "input_size": 99},
     },
     "cnn": {"batch_size": 7, "layers": ["conv4", "conv5", "conv6", "fc7"]},
@@ -321,10 +322,38 @@ def test_a_toy_encoder_of_your_own_reaches_the_dag_and_auc_csv(enc_run):
     assert "encode_toy" in dag and "encode_multiscale" in dag and "fit_crosslayer" in dag
     rows = read_table(work / "results/tables/auc.csv")
     toy = [r for r in rows if r["encoder"] == "toy"]
-    assert [(r["network"], r["layer"], r["weights"]) for r in toy] == [
-        ("amosnet", "conv5", "random-init")
+    assert [(r["model"], r["network"], r["layer"], r["weights"]) for r in toy] == [
+        ("amosnet_random", "amosnet", "conv5", "random-init"),
+        ("amosnet_random_seed5", "amosnet", "conv5", "random-init"),  # the encoder's models too
     ]
     assert 0.0 <= float(toy[0]["auc"]) <= 1.0
+
+
+def test_a_control_of_two_seeds_is_two_sets_of_rows_and_one_pooled_column(enc_run):
+    from vprscale.eval.pivot import _fmt, pivot
+
+    work, _, _, _ = enc_run
+    rows = [r for r in read_table(work / "results/tables/tiny.csv") if r["method"] == "cnn"]
+    by_model = {}
+    for r in rows:
+        by_model.setdefault(r["model"], {})[(r["layer"], r["encoder"])] = float(r["auc"])
+    assert set(by_model) == {"amosnet_random", "amosnet_random_seed5", "caffenet_random"}
+    one, other = by_model["amosnet_random"], by_model["amosnet_random_seed5"]
+    assert set(one) == set(other)  # the same rows ...
+    with (
+        h5py.File(work / "results/features/tiny/day/amosnet_random.h5") as a,
+        h5py.File(work / "results/features/tiny/day/amosnet_random_seed5.h5") as b,
+    ):
+        assert not np.array_equal(a["conv5"][...], b["conv5"][...])  # ... of other weights
+    ms = pivot(rows)[("day", "night")]["encoders"]["multiscale"]
+    pooled = ("amosnet", "random-init", "amosnet: 2 controls")
+    assert pooled in ms["columns"]
+    low, high = sorted((one[("conv5", "multiscale")], other[("conv5", "multiscale")]))
+    cell = ms["cells"][("conv5", pooled)]
+    assert cell[1:3] == pytest.approx([low, high], abs=5e-5) and cell[4] == 2
+    assert _fmt(*cell).endswith(", n=2)")
+    page = (work / "results/tables/layers/tiny.md").read_text()
+    assert "amosnet: 2 controls (random)" in page
 
 
 def test_encoder_rows_for_every_conv_layer_and_network(enc_run):
@@ -365,13 +394,19 @@ def test_sequence_rows_and_the_encoder_comparison(enc_run):
     }
     order = list(yaml.safe_load((work / "config.yaml").read_text())["encoders"])
     columns = list(table[0])
-    assert columns[6:11] == ["none", *order]  # the config's order, then each one's interval
-    assert columns[11:13] == ["none_ci_low", "none_ci_high"]
+    assert columns[7:12] == ["none", *order]  # the config's order, then each one's interval
+    assert columns[12:14] == ["none_ci_low", "none_ci_high"]
     assert (
         float(table[0]["none_ci_low"]) <= float(table[0]["none"]) <= float(table[0]["none_ci_high"])
     )
     assert (work / "results/figures/tiny/encoders.png").stat().st_size > 0
-    assert (work / "results/tables/encoders/tiny.md").read_text().count("\n| day |") == 2
+    # one row per model: amosnet_random, its second seed and caffenet_random
+    assert [r["model"] for r in table] == [
+        "amosnet_random",
+        "amosnet_random_seed5",
+        "caffenet_random",
+    ]
+    assert (work / "results/tables/encoders/tiny.md").read_text().count("\n| day |") == 3
 
 
 def test_a_changed_encoder_conf_reruns_that_encoder_only(enc_run):

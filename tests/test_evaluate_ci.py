@@ -265,7 +265,14 @@ def test_evaluate_cnn_writes_what_evaluate_writes_for_each_row(tmp_path):
     evaluation = merge_conf({"recall_ks": [1, 5], "bootstrap": 50})
     ids = {"dataset": "alpha", "reference": "day", "query": "night", "method": "cnn"}
     labels = [
-        {**ids, "network": "amosnet", "layer": layer, "encoder": "none", "weights": "places"}
+        {
+            **ids,
+            "model": "amosnet",
+            "network": "amosnet",
+            "layer": layer,
+            "encoder": "none",
+            "weights": "places",
+        }
         for layer in ("conv5", "conv6")
     ]
     inputs = {"matches": [str(match_file)] * 2, "ground_truth": str(gt_file)}
@@ -276,7 +283,7 @@ def test_evaluate_cnn_writes_what_evaluate_writes_for_each_row(tmp_path):
         conf = {"evaluation": evaluation, "labels": lab}
         evaluate(conf, {"matches": str(match_file), "ground_truth": str(gt_file)}, str(single))
         assert Path(out).read_bytes() == single.read_bytes()
-        assert list(rec)[:8] == [*ids, "network", "layer", "encoder", "weights"]
+        assert list(rec)[:9] == [*ids, "model", "network", "layer", "encoder", "weights"]
         assert rec["layer"] == lab["layer"]
     # a group of one row: the rule's one output comes as a str
     one = evaluate_cnn(

@@ -11,13 +11,16 @@ import pytest
 from vprscale.eval.layers import LAYER_COLUMNS, draw_layer_figure, layer_figure, layer_rows
 from vprscale.eval.style import NETWORK_COLOURS, network_colour, short_weights
 
-COLUMNS = ["dataset", "reference", "query", "method", "network", "layer", "encoder", "weights"]
+COLUMNS = [
+    "dataset", "reference", "query", "method", "model", "network", "layer", "encoder", "weights"
+]  # fmt: skip
 
 
-def _row(query, method, network="", layer="", encoder="", weights="", auc=0.5, ci=True):
-    r = dict(
-        zip(COLUMNS, ["d", "day", query, method, network, layer, encoder, weights], strict=True)
-    )
+def _row(query, method, network="", layer="", encoder="", weights="", auc=0.5, ci=True, model=None):
+    if model is None:  # the default config's names: amosnet, and its control amosnet_random
+        model = network + ("_random" if weights == "random-init" else "") if network else ""
+    values = ["d", "day", query, method, model, network, layer, encoder, weights]
+    r = dict(zip(COLUMNS, values, strict=True))
     r.update(auc=f"{auc:.4f}", auc_vprbench="0.9", recall_at_1="0.4")
     r.update(
         auc_ci_low=f"{auc - 0.05:.4f}" if ci else "", auc_ci_high=f"{auc + 0.05:.4f}" if ci else ""
@@ -44,14 +47,16 @@ def test_layer_rows_pair_each_network_with_its_control_in_the_papers_columns():
     assert set(data) == {("day", "night"), ("day", "dusk")}
     night = data[("day", "night")]
     assert night["lines"] == {"sad": 0.35, "seqslam_improved": 0.87}  # cnn+seq is no line
-    amos = night["bars"][("amosnet", "trained:amos")]
+    amos = night["bars"][("amosnet", "trained:amos", "amosnet")]
     assert amos["conv5"] == pytest.approx((0.30, 0.25, 0.35))  # multiscale, not holistic/none
     assert amos["fc7"][0] == pytest.approx(0.05)  # fc layers are flat (encoder none)
-    assert night["bars"][("amosnet", "random-init")]["conv5"][0] == pytest.approx(0.15)
-    assert set(night["bars"][("caffenet", "fractal-pretrain")]) == {"conv6"}  # fc6 -> "Conv6"
+    control = night["bars"][("amosnet", "random-init", "amosnet_random")]
+    assert control["conv5"][0] == pytest.approx(0.15)
+    caffenet = ("caffenet", "fractal-pretrain", "caffenet")
+    assert set(night["bars"][caffenet]) == {"conv6"}  # fc6 -> "Conv6"
     assert data[("day", "dusk")]["bars"] == {}
     holistic = layer_rows(_table(), "holistic", "auc")[("day", "night")]["bars"]
-    assert holistic[("amosnet", "trained:amos")]["conv5"][0] == pytest.approx(0.99)
+    assert holistic[("amosnet", "trained:amos", "amosnet")]["conv5"][0] == pytest.approx(0.99)
     assert LAYER_COLUMNS == ("conv3", "conv4", "conv5", "conv6", "fc7", "fc8")
 
 
@@ -69,7 +74,8 @@ def test_layer_figure_rule_writes_png_and_svg(tmp_path):
     svg = out["svg"].read_text()
     assert svg.lstrip().startswith("<?xml") and "<svg" in svg
     assert "random-init" in svg and "seqslam_improved" in svg  # the legend names weights
-    assert ("placenet", "x") in data[("day", "fog")]["bars"]  # no interval: bars without errors
+    # no interval: bars without errors
+    assert ("placenet", "x", "placenet") in data[("day", "fog")]["bars"]
     with pytest.raises(ValueError, match="metric must be one of"):
         draw_layer_figure("d", rows, tmp_path / "x.png", metric="precision")
 
@@ -126,16 +132,17 @@ def test_pivot_puts_layers_against_networks_and_marks_what_training_buys(tmp_pat
     assert list(night["encoders"]) == ["none", "multiscale", "holistic"]
     ms = night["encoders"]["multiscale"]
     assert ms["columns"] == [
-        ("amosnet", "trained:amos"),
-        ("amosnet", "random-init"),
-        ("hybridnet", "tr:x"),
-        ("hybridnet", "random-init"),
+        ("amosnet", "trained:amos", "amosnet"),
+        ("amosnet", "random-init", "amosnet_random"),
+        ("hybridnet", "tr:x", "hybridnet"),
+        ("hybridnet", "random-init", "hybridnet_random"),
     ]
     assert ms["layers"] == ["conv3", "conv5", "conv6"]
-    assert ms["cells"][("conv3", ("amosnet", "trained:amos"))][3] == ""
-    assert ms["cells"][("conv5", ("amosnet", "trained:amos"))][3] == UP
-    assert ms["cells"][("conv5", ("hybridnet", "tr:x"))][3] == DOWN  # 0.15 high < 0.40
-    assert ms["cells"][("conv5", ("amosnet", "random-init"))][3] == ""  # controls unmarked
+    assert ms["cells"][("conv3", ("amosnet", "trained:amos", "amosnet"))][3] == ""
+    assert ms["cells"][("conv5", ("amosnet", "trained:amos", "amosnet"))][3] == UP
+    assert ms["cells"][("conv5", ("hybridnet", "tr:x", "hybridnet"))][3] == DOWN  # 0.15 high < 0.40
+    control = ("amosnet", "random-init", "amosnet_random")
+    assert ms["cells"][("conv5", control)][3] == ""  # controls unmarked
     assert [b[0] for b in night["baselines"]] == ["seqslam_improved", "sad"]
     none = night["encoders"]["none"]
     assert none["layers"] == ["conv5", "fc6", "fc7"]
@@ -207,7 +214,7 @@ def test_terminal_summary_names_a_control_that_is_best_as_one(tmp_path):
     lines = terminal_summary([table]).splitlines()
     assert lines == [
         "d:",
-        "  day -> night: best cnn amosnet conv3/none, weights random (random-init control) "
+        "  day -> night: best cnn amosnet_random conv3/none, weights random (random-init control) "
         "0.400 [0.350, 0.450]; CNN trained 0.200 vs control 0.400",
     ]
 
@@ -299,3 +306,57 @@ def test_heatmap_cases_are_the_first_true_match_and_the_first_failure():
     feature[:, 1, 1] = [3.0, 4.0]  # energy 25 at the bottom right, 0 elsewhere
     e = energy_map(feature, 8)
     assert e.shape == (8, 8) and e.max() == 1.0 and e[0, 0] == 0.0 and e[7, 7] == 1.0
+
+
+def _seeded_controls():
+    """amosnet trained, and three random-init controls of amosnet (seeds), at conv5."""
+    rows = [_row("night", "cnn", "amosnet", "conv5", "multiscale", "trained:amos", 0.30)]
+    for model, value in (("amosnet_random", 0.10), ("amosnet_seed1", 0.20), ("amosnet_s2", 0.15)):
+        rows.append(_row("night", "cnn", "amosnet", "conv5", "multiscale", "random-init", value,
+                         model=model))  # fmt: skip
+    return rows
+
+
+def test_pivot_pools_a_networks_controls_and_marks_against_all_of_them():
+    from vprscale.eval.pivot import UP, _fmt, pivot
+
+    rows = _seeded_controls()
+    ms = pivot(rows)[("day", "night")]["encoders"]["multiscale"]
+    pooled = ("amosnet", "random-init", "amosnet: 3 controls")
+    assert ms["columns"] == [("amosnet", "trained:amos", "amosnet"), pooled]
+    cell = ms["cells"][("conv5", pooled)]
+    assert cell[:3] == pytest.approx([0.15, 0.10, 0.20]) and cell[4] == 3  # median, min, max
+    assert _fmt(*cell) == "0.150 (0.100–0.200, n=3)"
+    # trained 0.30 [0.25, 0.35]: its low end is above the highest control (0.20)
+    assert ms["cells"][("conv5", ("amosnet", "trained:amos", "amosnet"))][3] == UP
+    # a control seed at 0.27 puts the highest control above the trained row's low end: no mark,
+    # although the median (0.175) and the first seed (0.10) alone would give one
+    rows.append(_row("night", "cnn", "amosnet", "conv5", "multiscale", "random-init", 0.27,
+                     model="amosnet_s3"))  # fmt: skip
+    ms = pivot(rows)[("day", "night")]["encoders"]["multiscale"]
+    assert ms["cells"][("conv5", ("amosnet", "trained:amos", "amosnet"))][3] == ""
+    assert ms["cells"][("conv5", ("amosnet", "random-init", "amosnet: 4 controls"))][4] == 4
+
+
+def test_layer_figure_draws_a_networks_controls_as_one_bar_of_their_spread(tmp_path):
+    data = layer_rows(_seeded_controls(), "multiscale", "auc")
+    bars = data[("day", "night")]["bars"]
+    assert set(bars) == {
+        ("amosnet", "trained:amos", "amosnet"),
+        ("amosnet", "random-init", "amosnet: 3 controls"),
+    }
+    assert bars[("amosnet", "random-init", "amosnet: 3 controls")]["conv5"] == pytest.approx(
+        (0.15, 0.10, 0.20)
+    )
+    draw_layer_figure("d", _seeded_controls(), tmp_path / "l.svg")
+    assert "amosnet: 3 controls (random)" in (tmp_path / "l.svg").read_text()
+
+
+def test_summary_compares_trained_with_the_best_of_several_controls():
+    from vprscale.eval.summary import best_rows, row_label
+
+    night = best_rows(_seeded_controls())[("day", "night")]
+    assert float(night["CNN control"]["auc"]) == pytest.approx(0.20)
+    assert row_label(night["CNN control"]) == "cnn amosnet_seed1 conv5/multiscale [random]"
+    other = dict(night["CNN control"], model="seed1")
+    assert row_label(other) == "cnn seed1 (amosnet) conv5/multiscale [random]"

@@ -269,3 +269,39 @@ def test_encoder_settings_fail_before_the_first_job(encoders, message):
     config["encoders"], config["sequence"] = encoders, {}
     with pytest.raises(ConfigError, match=message):
         resolve(config)
+
+
+def test_a_control_with_seeds_is_one_model_per_seed():
+    config = default_config()
+    config["models"]["amosnet_random"]["seeds"] = [0, 3, 7]
+    config["cnn"]["models"] = ["amosnet", "amosnet_random"]
+    config["sequence"]["runs"] = config["sequence"]["runs"][:1]  # amosnet's
+    plan = resolve(config)
+    names = ["amosnet_random", "amosnet_random_seed3", "amosnet_random_seed7"]
+    assert plan.cnn_models == ["amosnet", *names]
+    assert [plan.models[m].seed for m in names] == [0, 3, 7]
+    assert {plan.weights[m] for m in names} == {"random-init"}
+    assert {plan.models[m].network for m in names} == {"amosnet"}
+    assert plan.model_rows["amosnet_random_seed7"] == plan.model_rows["amosnet_random"]
+    # the first seed's model is the control it was: seeds [0] is the default config's
+    one = default_config()
+    one["models"]["amosnet_random"]["seeds"] = [0]
+    base = resolve(default_config())
+    assert resolve(one).models["amosnet_random"] == base.models["amosnet_random"]
+    assert resolve(one).cnn_models == base.cnn_models
+
+
+@pytest.mark.parametrize(
+    ("model", "seeds", "message"),
+    [
+        ("amosnet", [0, 1], "models.amosnet.seeds: only a random-init control.*train_on"),
+        ("hybridnet_random", [1, 1], "models.hybridnet_random.seeds.*non-unique"),
+        ("amosnet_random", [0, 2], "models.amosnet_random.seeds: model 'amosnet_random_seed2' is"),
+    ],
+)
+def test_seeds_fail_before_the_first_job_naming_the_key(model, seeds, message):
+    config = default_config()
+    config["models"][model]["seeds"] = seeds
+    config["models"]["amosnet_random_seed2"] = {"network": "amosnet"}
+    with pytest.raises(ConfigError, match=message):
+        resolve(config)

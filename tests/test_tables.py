@@ -16,6 +16,7 @@ from vprscale.eval.bootstrap import BOOTSTRAP_METRICS, ci_columns
 from vprscale.eval.tables import (
     AUC_CAPTION,
     CI_COLUMNS,
+    KEY,
     auc_table,
     dataset_table,
     markdown_table,
@@ -473,3 +474,54 @@ def test_auc_is_not_a_dataset_name(tmp_path):
     proc = snakemake(tmp_path, "-n", "--configfile", str(tmp_path / "config.yaml"), check=False)
     assert proc.returncode != 0
     assert "dataset name 'auc' is reserved" in proc.stdout + proc.stderr
+
+
+def cnn_record(model: str, weights: str = "random-init", auc: float = 0.5) -> dict:
+    labels = {"network": "amosnet", "layer": "conv5", "encoder": "multiscale", "weights": weights}
+    return record(method="cnn", model=model, **{**labels, "auc": auc})
+
+
+def test_two_controls_of_one_network_are_two_rows_named_by_their_model(tmp_path):
+    """Random-init controls of several seeds share network, layer, encoder and weights: the
+    model's name keeps their rows apart (it once collided into 'a second record')."""
+    table = make_table(
+        tmp_path, "alpha", [1], [cnn_record("amosnet_random", auc=0.1), cnn_record("s1", auc=0.2)]
+    )
+    columns, rows = read_csv(table)
+    assert columns[:9] == KEY and KEY[4] == "model"
+    got = [(r["model"], r["auc"]) for r in rows]
+    assert got == [("amosnet_random", "0.1000"), ("s1", "0.2000")]
+    assert "| cnn | amosnet_random | amosnet | conv5 |" in (tmp_path / "alpha.md").read_text()
+    paths = write_records(tmp_path / "twice", [cnn_record("s1"), cnn_record("s1")])
+    with pytest.raises(ValueError, match="a second record for .*model='s1'"):
+        run_dataset_table(paths, "alpha", [1], *(tmp_path / f"t.{e}" for e in ("csv", "md", "h")))
+
+
+def test_old_tables_without_the_model_column_merge_with_it_blank(tmp_path):
+    alpha = make_table(tmp_path, "alpha", [1], [cnn_record("amosnet_random")])
+    beta = make_table(tmp_path, "beta", [1], [record("beta", method="cnn", network="amosnet")])
+    columns, rows = read_csv(beta)
+    old = [c for c in columns if c != "model"]  # as written before tables named the model
+    write_csv(beta, old, [{c: r[c] for c in old} for r in rows])
+    out = tmp_path / "auc.csv"
+    merge_tables([alpha, beta], out)
+    columns, rows = read_csv(out)
+    assert columns == table_columns([1])
+    assert {r["dataset"]: r["model"] for r in rows} == {"alpha": "amosnet_random", "beta": ""}
+
+
+def test_row_keys_kept_before_the_model_column_compare_on_the_columns_they_had(tmp_path, caplog):
+    """A rows file of a version whose key had no model: its rows are not reported as dropped
+    when the rerun only adds the model, and a row that did leave is still named."""
+    from vprscale.eval.tables import report_dropped_rows, rows_file
+
+    table = tmp_path / "alpha.csv"
+    rows = [dict(record(), model=""), dict(cnn_record("amosnet_random"))]
+    old = [[str(r[c]) for c in KEY if c != "model"] for r in rows]
+    gone = ["alpha", "day", "fog", "sad", "", "", "", ""]
+    rows_file(table).write_text(json.dumps([*old, gone]))
+    with caplog.at_level("WARNING"):
+        dropped = report_dropped_rows(table, rows, "why")
+    assert dropped == [tuple(gone)]
+    assert "1 row(s) of the previous" in caplog.text and "query='fog'" in caplog.text
+    assert len(json.loads(rows_file(table).read_text())[0]) == len(KEY)  # kept in the new form

@@ -42,6 +42,7 @@ from vprscale.deep.models import (
     check_models,
     cnn_layers,
     cnn_models,
+    expand_seeds,
     model_conf,
     model_specs,
     weights_label,
@@ -571,6 +572,7 @@ class Plan:
     # ---- eval.smk ------------------------------------------------------------------------------
     def _labels(self, model: str, layer: str, encoder: str) -> dict:
         return {
+            "model": model,
             "network": self.models[model].network,
             "layer": layer,
             "encoder": encoder,
@@ -778,6 +780,7 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
                     f"dataset name {table.stem!r} is reserved: {table} is {what} "
                     "(results/tables/{dataset}.csv is one dataset's); rename the dataset"
                 )
+        expand_seeds(config)
         subsets = expand_scaling(config)
         check_models(config, set(subsets))
         curate, train = _merge_stage_confs(config)

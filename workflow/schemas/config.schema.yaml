@@ -383,6 +383,16 @@ definitions:
     properties:
       network: {description: Architecture (vprscale.deep.nets.NETWORKS)., enum: [amosnet, hybridnet, caffenet, placenet]}
       seed: {description: Seed of the random initialisation., type: integer, minimum: 0, default: 0}
+      seeds:
+        description: >
+          A random-init control of several seeds (no train_on, init_from or caffemodel): one
+          model per seed, the first under this name, the others as <name>_seed<s>; the reader
+          tables and figures show their spread (median, min-max), and a trained row is marked
+          only where it clears all of them. Replaces seed.
+        type: array
+        minItems: 1
+        uniqueItems: true
+        items: {type: integer, minimum: 0}
       init:
         description: >
           Random initialisation: caffe = the prototxt's gaussian fillers (the paper's; slow to

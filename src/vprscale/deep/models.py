@@ -27,6 +27,7 @@ paper's models (named ``amosnet`` and ``hybridnet``) are refused any loss but th
 
 from __future__ import annotations
 
+import copy
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -238,6 +239,59 @@ def check_models(config: dict, subsets: set[str] | frozenset[str] = frozenset())
                     f"config key cnn.layers: {', '.join(missing)} not a layer of "
                     f"{specs[name].network} (model {name}); its layers: {', '.join(available)}"
                 )
+
+
+def seed_name(name: str, seed: int) -> str:
+    """The model that :func:`expand_seeds` makes of control ``name`` for one more seed."""
+    return f"{name}_seed{int(seed)}"
+
+
+def expand_seeds(config: dict) -> dict[str, list[str]]:
+    """Expand each random-init control with ``seeds: [s0, s1, ...]`` into one model per seed,
+    in ``config["models"]`` (in place): ``name`` itself gets seed ``s0``, ``name_seed<s>`` each
+    other seed (:func:`seed_name`), every other key the same; ``cnn.models`` and an encoder's
+    ``models``, where they name the control, name them all. Returns ``{name: [its models]}``.
+
+    Several seeds of one control measure what an untrained network of the architecture gets by
+    chance, which one seed does not show (on the default run's held-out places, random-init
+    AMOSNet's night AUC ranged 0.11-0.40 over seeds 0-9); the reader tables pool them
+    (:mod:`vprscale.eval.pivot`). Only a control takes ``seeds`` (no ``train_on``,
+    ``init_from`` or ``caffemodel``): ``ValueError`` names the key otherwise, and for a repeated
+    seed or a generated name already in use."""
+    models = config.get("models") or {}
+    expanded: dict[str, list[str]] = {}
+    out: dict = {}
+    for name, conf in models.items():
+        conf = conf or {}
+        if conf.get("seeds") is None:
+            out[name] = conf
+            continue
+        key = f"models.{name}.seeds"
+        trained = [k for k in ("train_on", "init_from", "caffemodel") if conf.get(k)]
+        if trained:
+            raise ValueError(
+                f"config key {key}: only a random-init control takes seeds, and {name!r} has "
+                f"{', '.join(trained)}; a trained model's initialisation is its seed"
+            )
+        seeds = [int(s) for s in conf["seeds"]]
+        if not seeds or len(set(seeds)) != len(seeds):
+            raise ValueError(f"config key {key}: expected distinct seeds, got {seeds}")
+        names = [name] + [seed_name(name, s) for s in seeds[1:]]
+        for made in names[1:]:
+            if made in models:
+                raise ValueError(f"config key {key}: model {made!r} is already configured")
+        base = {k: v for k, v in conf.items() if k != "seeds"}
+        for made, seed in zip(names, seeds, strict=True):
+            out[made] = {**copy.deepcopy(base), "seed": seed}
+        expanded[name] = names
+    if expanded:
+        config["models"] = out
+        lists = [config.get("cnn") or {}]
+        lists += [e for e in (config.get("encoders") or {}).values() if isinstance(e, dict)]
+        for entry in lists:
+            if entry.get("models"):
+                entry["models"] = [m for n in entry["models"] for m in expanded.get(n, [n])]
+    return expanded
 
 
 # The paper's "Conv6" column is fc6 for CaffeNet/PlaceNet, which have no conv6.

@@ -50,7 +50,7 @@ DEFAULT_CONF: dict[str, Any] = {
 }
 
 _IDS = ("dataset", "reference", "query", "method")  # a record's first keys, from its labels
-_LABELS = ("network", "layer", "encoder", "weights")  # then these, empty without a network
+_LABELS = ("model", "network", "layer", "encoder", "weights")  # then these, empty without one
 _CURVES = ("precision", "recall", "thresholds")  # evaluate_matches' arrays, not record fields
 
 

@@ -17,10 +17,12 @@ from vprscale.io import atomic_path
 
 def pr_label(rec: dict) -> str:
     """A curve's label that tells rows apart: method, network, layer, encoder and the weights
-    (``cnn amosnet conv5/none [random]``), with its auc."""
+    (``cnn amosnet_random conv5/none [random]``; the model's name, and its network where the
+    name does not start with it), with its auc."""
     parts = [rec["method"]]
     if rec.get("network"):
-        parts.append(rec["network"])
+        model = rec.get("model") or rec["network"]
+        parts.append(model if model.startswith(rec["network"]) else f"{model} ({rec['network']})")
         parts.append("/".join(x for x in (rec.get("layer"), rec.get("encoder")) if x))
         if rec.get("weights"):
             parts.append(f"[{short_weights(rec['weights'])}]")
@@ -96,7 +98,10 @@ def encoder_figure(dataset: str, encoders: list[str], rows: list[dict], output) 
             )
         ax.set_xticks(x)
         ax.set_xticklabels(
-            [f"{r['network']} {r['layer']}\n{short_weights(r['weights'])}" for r in sub],
+            [
+                f"{r.get('model') or r['network']} {r['layer']}\n{short_weights(r['weights'])}"
+                for r in sub
+            ],
             fontsize=6,
             rotation=30,
             ha="right",

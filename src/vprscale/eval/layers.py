@@ -4,7 +4,9 @@ One panel per (reference, query) pair of a dataset. The x axis is the paper's la
 (conv3 … conv6, fc7, fc8; CaffeNet/PlaceNet's fc6 sits in the conv6 column, as in the paper's
 tables). Each network and weights is one bar per layer: trained (or pre-trained) weights solid in
 the network's colour, its random-init control faint and hatched right beside it, so that what
-training buys is read bar against bar. Error bars are the rows' bootstrap intervals. The
+training buys is read bar against bar. Error bars are the rows' bootstrap intervals; a network
+with several controls (seeds) has one control bar, their median, whose error bar is their
+min–max. The
 baselines (SeqSLAM, SAD, bag-of-words) are horizontal lines across the panel. Conv layers use
 ``encoder`` (multiscale by default, the paper's pyramid max pooling), fc layers ``none``; rows of
 other encoders are in the tables and the encoder figure.
@@ -19,11 +21,13 @@ from pathlib import Path
 from vprscale.eval.style import (
     CONTROL_ALPHA,
     baseline_style,
+    column_key,
+    column_name,
     is_control,
     metric_cell,
     network_colour,
     order_columns,
-    short_weights,
+    pool_controls,
     subplots,
 )
 from vprscale.io import atomic_path
@@ -34,9 +38,11 @@ METRICS = ("auc", "auc_vprbench", "recall_at_1")
 
 
 def layer_rows(rows: list[dict], encoder: str, metric: str) -> dict:
-    """``{(reference, query): {"bars": {(network, weights): {column: (value, low, high)}},
-    "lines": {method: value}}}`` from a dataset table's rows: cnn rows of ``encoder`` at conv
-    layers and ``none`` at fc layers, and every method without a network as a line."""
+    """``{(reference, query): {"bars": {(network, weights, model): {column: (value, low,
+    high)}}, "lines": {method: value}}}`` from a dataset table's rows: cnn rows of ``encoder`` at
+    conv layers and ``none`` at fc layers, and every method without a network as a line. A
+    network's two or more controls are one bar of their spread (median, min, max:
+    :func:`~vprscale.eval.style.pool_controls`)."""
     out: dict = {}
     for r in rows:
         pair = out.setdefault((r["reference"], r["query"]), {"bars": {}, "lines": {}})
@@ -51,8 +57,10 @@ def layer_rows(rows: list[dict], encoder: str, metric: str) -> dict:
         wanted = "none" if layer.startswith("fc") else encoder
         if column not in LAYER_COLUMNS or r["encoder"] != wanted:
             continue
-        bars = pair["bars"].setdefault((r["network"], r["weights"]), {})
+        bars = pair["bars"].setdefault(column_key(r), {})
         bars[column] = cell
+    for pair in out.values():
+        pair["bars"] = pool_controls(pair["bars"])
     return out
 
 
@@ -81,7 +89,7 @@ def draw_layer_figure(
         keys = order_columns(d["bars"])
         width = 0.84 / max(len(keys), 1)
         for i, key in enumerate(keys):
-            network, weights = key
+            network, weights = key[0], key[1]
             cells = d["bars"][key]
             vals = np.array([cells.get(c, (math.nan,) * 3)[0] for c in LAYER_COLUMNS])
             low = np.array([cells.get(c, (math.nan,) * 3)[1] for c in LAYER_COLUMNS])
@@ -107,7 +115,7 @@ def draw_layer_figure(
                 error_kw={"elinewidth": 0.6, "capsize": 1.2, "ecolor": "0.25"},
                 **style,
             )
-            label = f"{network} ({short_weights(weights)})"
+            label = column_name(key)
             legend.setdefault(
                 label, Patch(**{k: v for k, v in style.items() if k != "linewidth"}, label=label)
             )
@@ -125,9 +133,13 @@ def draw_layer_figure(
         ax.grid(axis="y", alpha=0.3)
     for ax in list(axes.flat)[len(pairs) :]:
         ax.axis("off")
+    pooled = any(
+        len(k) > 2 and k[2].endswith(" controls") for d in data.values() for k in d["bars"]
+    )
+    spread = "; n controls: their median, error bar min-max" if pooled else ""
     fig.suptitle(
         f"{dataset}: {metric} per layer (conv layers {encoder}, fc layers flat; faint hatched: "
-        "random-init control; error bars: bootstrap interval; lines: baselines)",
+        f"random-init control; error bars: bootstrap interval{spread}; lines: baselines)",
         fontsize=9,
         x=0.01,
         ha="left",

@@ -4,7 +4,9 @@ its random-init control, and the baselines as a footer row.
 
 A trained cell is marked ``▲`` when the low end of its bootstrap interval lies above its
 control's value at that layer, ``▼`` when the high end lies below it (the measured gain or loss of
-training is outside the trained row's interval), and nothing otherwise. Conv layers appear under
+training is outside the trained row's interval), and nothing otherwise. A network with several
+controls (random-init models of several seeds) shows them as one column of their spread, and a
+mark then needs the interval clear of every control. Conv layers appear under
 each encoder they were encoded with; fc layers (always flat) under ``none``; cross-layer labels
 (``conv5+conv6``) under ``crosslayer``. Markdown and HTML, one file each per dataset.
 """
@@ -14,14 +16,16 @@ from __future__ import annotations
 import csv
 import html
 import math
+import statistics
 
 from vprscale.eval.style import (
     CONTROL_WEIGHTS,
+    column_key,
+    column_name,
     interval_text,
     is_control,
     metric_cell,
     order_columns,
-    short_weights,
 )
 from vprscale.io import save_text
 
@@ -37,9 +41,16 @@ def _layer_key(layer: str) -> tuple[int, str]:
 
 
 def pivot(rows: list[dict], metric: str = "auc") -> dict:
-    """``{(reference, query): {"encoders": {encoder: {"columns": [(network, weights)],
-    "layers": [layer], "cells": {(layer, (network, weights)): (value, low, high, mark)}}},
-    "baselines": [(method, value, low, high)]}}`` of a dataset table's rows."""
+    """``{(reference, query): {"encoders": {encoder: {"columns": [column], "layers": [layer],
+    "cells": {(layer, column): [value, low, high, mark, n]}}}, "baselines": [(method, value,
+    low, high)]}}`` of a dataset table's rows. A column is ``(network, weights, model)``
+    (:func:`~vprscale.eval.style.column_key`); ``n`` is None in a model's own cell.
+
+    A network with two or more random-init models (controls of several seeds, say) has them as
+    one column, ``(network, "random-init", "<network>: <k> controls")``, whose cell at a layer
+    is the median, minimum and maximum over the controls that have the layer, and their count
+    ``n``: the spread of what an untrained network of that architecture gets, which one seed
+    alone does not show. Each control's own row stays in the dataset table."""
     out: dict = {}
     for r in rows:
         pair = out.setdefault((r["reference"], r["query"]), {"encoders": {}, "baselines": []})
@@ -50,12 +61,12 @@ def pivot(rows: list[dict], metric: str = "auc") -> dict:
         if r["method"] != "cnn":
             continue
         enc = pair["encoders"].setdefault(r["encoder"], {"columns": [], "layers": [], "cells": {}})
-        column = (r["network"], r["weights"])
+        column = column_key(r)
         if column not in enc["columns"]:
             enc["columns"].append(column)
         if r["layer"] not in enc["layers"]:
             enc["layers"].append(r["layer"])
-        enc["cells"][(r["layer"], column)] = [*cell, ""]
+        enc["cells"][(r["layer"], column)] = [*cell, "", None]
     for pair in out.values():
         pair["encoders"] = dict(
             sorted(
@@ -67,42 +78,86 @@ def pivot(rows: list[dict], metric: str = "auc") -> dict:
             key=lambda b: BASELINE_ORDER.index(b[0]) if b[0] in BASELINE_ORDER else 99
         )
         for enc in pair["encoders"].values():
+            _pool_controls(enc)
             enc["columns"] = order_columns(enc["columns"])
             enc["layers"].sort(key=_layer_key)
             _mark(enc)
     return out
 
 
+def _pool_controls(enc: dict) -> None:
+    """Each network's two or more control columns -> one column of their spread."""
+    networks = dict.fromkeys(c[0] for c in enc["columns"])
+    for network in networks:
+        controls = [c for c in enc["columns"] if c[0] == network and is_control(c[1])]
+        if len(controls) < 2:
+            continue
+        pooled = (network, CONTROL_WEIGHTS, f"{network}: {len(controls)} controls")
+        for layer in enc["layers"]:
+            values = [
+                enc["cells"][(layer, c)][0]
+                for c in controls
+                if (layer, c) in enc["cells"] and not math.isnan(enc["cells"][(layer, c)][0])
+            ]
+            for c in controls:
+                enc["cells"].pop((layer, c), None)
+            if values:
+                median = statistics.median(values)
+                enc["cells"][(layer, pooled)] = [median, min(values), max(values), "", len(values)]
+        at = enc["columns"].index(controls[0])
+        enc["columns"] = [c for c in enc["columns"] if c not in controls]
+        enc["columns"].insert(at, pooled)
+
+
 def _mark(enc: dict) -> None:
-    """▲ / ▼ on each trained cell whose interval lies wholly above / below its control."""
+    """▲ / ▼ on each trained cell whose interval lies wholly above / below its control: the
+    control's value, or with several controls of the network, all of them (above the highest,
+    below the lowest)."""
     for layer in enc["layers"]:
-        for network, weights in enc["columns"]:
+        for column in enc["columns"]:
+            network, weights = column[0], column[1]
             if is_control(weights):
                 continue
-            cell = enc["cells"].get((layer, (network, weights)))
-            control = enc["cells"].get((layer, (network, CONTROL_WEIGHTS)))
+            cell = enc["cells"].get((layer, column))
+            control = next(
+                (
+                    enc["cells"][(layer, c)]
+                    for c in enc["columns"]
+                    if c[0] == network and is_control(c[1]) and (layer, c) in enc["cells"]
+                ),
+                None,
+            )
             if cell is None or control is None or math.isnan(control[0]):
                 continue
-            if cell[1] > control[0]:
+            high, low = (control[2], control[1]) if control[4] else (control[0], control[0])
+            if cell[1] > high:
                 cell[3] = UP
-            elif cell[2] < control[0]:
+            elif cell[2] < low:
                 cell[3] = DOWN
 
 
-def _fmt(value: float, low: float, high: float, mark: str = "") -> str:
-    return f"{interval_text(value, low, high)} {mark}".rstrip() if not math.isnan(value) else ""
+def _fmt(value: float, low: float, high: float, mark: str = "", n: int | None = None) -> str:
+    """A cell: ``0.452 [0.361, 0.543] ▲`` (value, bootstrap interval, mark); a pooled control
+    cell ``0.250 (0.106–0.403, n=10)`` (median, min–max over the controls, their number)."""
+    if math.isnan(value):
+        return ""
+    if n:
+        return f"{value:.3f} ({low:.3f}–{high:.3f}, n={n})"
+    return f"{interval_text(value, low, high)} {mark}".rstrip()
 
 
-def _header(column: tuple[str, str]) -> str:
-    network, weights = column
-    return f"{network} ({short_weights(weights)})"
+def _header(column: tuple[str, ...]) -> str:
+    return column_name(column)
 
 
 def _caption(metric: str) -> str:
     return (
         f"Values: `{metric}` [95% bootstrap interval over queries]. Each network's trained "
         f"weights stand beside its random-init control: {UP} the trained row's interval lies "
-        f"above the control's value at that layer, {DOWN} below it. Baselines in the last row."
+        f"above the control's value at that layer, {DOWN} below it. A network with several "
+        "controls (seeds) has them in one column, median (min–max, n = controls), and its marks "
+        "compare with all of them: above the highest, below the lowest. Baselines in the last "
+        "row."
     )
 
 
@@ -115,7 +170,7 @@ def markdown_pivot(dataset: str, data: dict, metric: str = "auc") -> str:
             lines.append("| layer | " + " | ".join(_header(c) for c in cols) + " |")
             lines.append("|---|" + "---|" * len(cols))
             for layer in enc["layers"]:
-                cells = [_fmt(*enc["cells"].get((layer, c), [math.nan] * 4)) for c in cols]
+                cells = [_fmt(*enc["cells"].get((layer, c), [math.nan] * 3)) for c in cols]
                 lines.append(f"| {layer} | " + " | ".join(cells) + " |")
             if pair["baselines"]:
                 text = " · ".join(f"{m} {_fmt(v, lo, hi)}" for m, v, lo, hi in pair["baselines"])
@@ -151,7 +206,7 @@ def html_pivot(dataset: str, data: dict, metric: str = "auc") -> str:
                 parts.append(f"<tr><td class='l'>{esc(layer)}</td>")
                 for c in cols:
                     cls = " class='c'" if is_control(c[1]) else ""
-                    text = _fmt(*enc["cells"].get((layer, c), [math.nan] * 4))
+                    text = _fmt(*enc["cells"].get((layer, c), [math.nan] * 3))
                     parts.append(f"<td{cls}>{esc(text)}</td>")
                 parts.append("</tr>")
             if pair["baselines"]:

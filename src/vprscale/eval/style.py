@@ -78,16 +78,62 @@ def interval_text(value: float, low: float, high: float) -> str:
     return text
 
 
-def order_columns(keys) -> list[tuple[str, str]]:
-    """(network, weights) keys: networks in first-seen order; within one, trained (or
-    pre-trained) weights first by name, its random-init control after them."""
+def order_columns(keys) -> list[tuple[str, ...]]:
+    """``(network, weights, ...)`` keys (a third item, the model's name, where there is one):
+    networks in first-seen order; within one, trained (or pre-trained) weights first by name,
+    its random-init controls after them."""
     keys = list(keys)
-    networks = list(dict.fromkeys(n for n, _ in keys))
+    networks = list(dict.fromkeys(k[0] for k in keys))
     return [
         k
         for n in networks
-        for k in sorted((k for k in keys if k[0] == n), key=lambda k: (is_control(k[1]), k[1]))
+        for k in sorted((k for k in keys if k[0] == n), key=lambda k: (is_control(k[1]), k[1:]))
     ]
+
+
+def column_key(row: dict) -> tuple[str, str, str]:
+    """A cnn row's column in the per-network views: ``(network, weights, model)`` (model blank
+    in tables written before they named it)."""
+    return (row["network"], row["weights"], row.get("model") or "")
+
+
+def pooled_key(network: str, n: int) -> tuple[str, str, str]:
+    """The column of a network's ``n`` (>= 2) controls pooled into one (their spread)."""
+    return (network, CONTROL_WEIGHTS, f"{network}: {n} controls")
+
+
+def pool_controls(columns: dict) -> dict:
+    """``{column key: {x: (value, low, high)}}`` with each network's two or more control
+    columns replaced by one, :func:`pooled_key`, whose ``x`` is (median, min, max) over the
+    controls that have it: what untrained networks of the architecture get, seed to seed."""
+    import statistics
+
+    out = dict(columns)
+    for network in dict.fromkeys(k[0] for k in columns):
+        controls = [k for k in columns if k[0] == network and is_control(k[1])]
+        if len(controls) < 2:
+            continue
+        pooled: dict = {}
+        for x in dict.fromkeys(x for k in controls for x in columns[k]):
+            values = [columns[k][x][0] for k in controls if x in columns[k]]
+            values = [v for v in values if not math.isnan(v)]
+            if values:
+                pooled[x] = (statistics.median(values), min(values), max(values))
+        for k in controls:
+            del out[k]
+        out[pooled_key(network, len(controls))] = pooled
+    return out
+
+
+def column_name(key: tuple[str, ...]) -> str:
+    """A column's header: the model and its weights, ``amosnet_random (random)``; the network
+    too where the model's name does not start with it, ``mynet (amosnet, tr:x)``; the network
+    for a key without a model, ``amosnet (random)``."""
+    network, weights = key[0], short_weights(key[1])
+    model = (key[2] if len(key) > 2 else "") or network
+    if model.startswith(network):
+        return f"{model} ({weights})"
+    return f"{model} ({network}, {weights})"
 
 
 def subplots(*args, figsize: tuple[float, float], dpi: int, **kwargs):

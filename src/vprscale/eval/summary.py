@@ -50,23 +50,30 @@ def family(row: dict) -> str | None:
     return _METHOD_FAMILY.get(row["method"])
 
 
+def _model(row: dict) -> str:
+    """The row's model, and its network where the model's name does not start with it."""
+    network = row["network"]
+    model = row.get("model") or network
+    return model if model.startswith(network) else f"{model} ({network})"
+
+
 def row_label(row: dict) -> str:
     if not row.get("network"):
         return row["method"]
-    label = f"{row['method']} {row['network']} {row['layer']}/{row['encoder']}"
+    label = f"{row['method']} {_model(row)} {row['layer']}/{row['encoder']}"
     return f"{label} [{short_weights(row.get('weights', ''))}]"
 
 
 def labelled_row(row: dict) -> str:
     """A row's label with its weights and what they are, for text a reader meets first (the
     terminal summary, the report's headline): ``cnn amosnet conv5/none, weights
-    tr:synthetic_amos (trained)``, ``..., weights random (random-init control)``; a method
-    without weights is its name."""
+    tr:synthetic_amos (trained)``, ``cnn amosnet_random conv5/none, weights random (random-init
+    control)``; a method without weights is its name."""
     if not row.get("network"):
         return row["method"]
     role = "random-init control" if is_control(row.get("weights", "")) else "trained"
     return (
-        f"{row['method']} {row['network']} {row['layer']}/{row['encoder']}, "
+        f"{row['method']} {_model(row)} {row['layer']}/{row['encoder']}, "
         f"weights {short_weights(row.get('weights', ''))} ({role})"
     )
 
@@ -95,7 +102,8 @@ def markdown_summary(dataset: str, best: dict, metric: str = "auc") -> str:
         f"# {dataset}: the best row of each method family per pair ({metric})",
         "",
         f"Values: `{metric}` [95% bootstrap interval over queries] of each family's best row; "
-        "the rows are named below the table. `CNN control` is the best random-init network. A "
+        "the rows are named below the table. `CNN control` is the best random-init network (over "
+        "every control, each seed's included). A "
         "family's best is the maximum over its rows, so a family of many rows (CNN: every "
         "network, layer and encoder) is favoured: a summary at a glance, not a model selection.",
         "",

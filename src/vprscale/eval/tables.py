@@ -11,8 +11,11 @@ Two steps, so that runs of different configs add up rather than overwrite each o
 
 :func:`encoder_table` (rule ``encoder_table``) compares the encoders of one dataset table.
 
-Each table has one row per key (dataset, reference, query, method, network, layer, encoder,
-weights); ``network``/``layer``/``encoder``/``weights`` are empty for methods without a network.
+Each table has one row per key (dataset, reference, query, method, model, network, layer,
+encoder, weights); ``model`` is the name of the model in the config's ``models`` section, so two
+models of one network and one kind of weights (the random-init controls of several seeds, say)
+are two rows; ``model``/``network``/``layer``/``encoder``/``weights`` are empty for methods
+without a network.
 The columns are :func:`table_columns`: the key, both AUC definitions, one ``recall_at_<K>`` column
 per K of ``evaluation.recall_ks`` (``recall_at_1`` always), ``recall_at_100p``, the bootstrap
 interval bounds of ``auc``, ``auc_vprbench`` and ``recall_at_1`` (``auc_ci_low``, ``auc_ci_high``,
@@ -42,8 +45,11 @@ from vprscale.eval.figures import encoder_figure
 from vprscale.io import atomic_path, save_text
 from vprscale.log import logger
 
-KEY = ["dataset", "reference", "query", "method", "network", "layer", "encoder", "weights"]
-LABELS = ["network", "layer", "encoder", "weights"]  # empty for methods without a network
+KEY = ["dataset", "reference", "query", "method", "model", "network", "layer", "encoder", "weights"]
+LABELS = ["model", "network", "layer", "encoder", "weights"]  # empty for methods without a network
+# key columns a table written by an earlier version may lack: read as blank (its rows were
+# unique without them)
+OPTIONAL_KEY = ("model",)
 CI_METRICS = ["auc", "auc_vprbench", "recall_at_1"]  # the metrics with a bootstrap interval
 CI_COLUMNS = [f"{m}_ci_{end}" for m in CI_METRICS for end in ("low", "high")]
 _CI_SETTINGS = ("ci_level", "bootstrap_resamples")  # in the records; the captions state them
@@ -109,8 +115,8 @@ def _key(row: dict) -> tuple[str, ...]:
     return tuple(str(row[c]) for c in KEY)
 
 
-def _describe(key: tuple[str, ...]) -> str:
-    return ", ".join(f"{c}={v!r}" for c, v in zip(KEY, key, strict=True) if v != "")
+def _describe(key: tuple[str, ...], columns: list[str] = KEY) -> str:
+    return ", ".join(f"{c}={v!r}" for c, v in zip(columns, key, strict=True) if v != "")
 
 
 def _write_csv(path: str | Path, columns: list[str], rows: list[dict]) -> None:
@@ -145,9 +151,16 @@ def report_dropped_rows(table: str | Path, rows: list[dict], why: str) -> list[t
         except (OSError, ValueError, TypeError):
             before = []
     now = {_key(r) for r in rows}
-    dropped = [k for k in before if k not in now]
+    columns = KEY
+    if before and all(len(k) == len(KEY) - len(OPTIONAL_KEY) for k in before):
+        # kept by a version whose key had no model column: compare on the columns it had
+        columns = [c for c in KEY if c not in OPTIONAL_KEY]
+        at = [KEY.index(c) for c in columns]
+        dropped = [k for k in before if k not in {tuple(n[i] for i in at) for n in now}]
+    else:
+        dropped = [k for k in before if k not in now]
     if dropped:
-        listed = "; ".join(_describe(k) for k in dropped[:10])
+        listed = "; ".join(_describe(k, columns) for k in dropped[:10])
         more = f"; and {len(dropped) - 10} more" if len(dropped) > 10 else ""
         logger.warning(
             "%d row(s) of the previous %s are not in it any more (%s): %s%s",
@@ -232,6 +245,11 @@ def read_table(path: str | Path) -> tuple[list[str], list[dict]]:
             if None in row:
                 raise ValueError(f"{path}: line {reader.line_num} has more fields than the header")
             rows.append({c: "" if v is None else v for c, v in row.items()})
+    for c in OPTIONAL_KEY:
+        if c not in columns:
+            columns.insert(KEY.index(c), c)
+            for row in rows:
+                row[c] = ""
     missing = [c for c in KEY if c not in columns]
     if missing:
         raise ValueError(f"{path}: not a dataset table, no column(s) {', '.join(missing)}")
@@ -296,6 +314,7 @@ def _display(dataset: str, rows: list[dict], recall_ks: Iterable[int]):
         "reference": "reference",
         "query": "query",
         "method": "method",
+        "model": "model",
         "network": "network",
         "layer": "layer",
         "encoder": "encoder",
@@ -328,7 +347,7 @@ def _has_ci(row: dict, metric: str) -> bool:
 def _cell(row: dict, column: str, with_ci: Iterable[str] = CI_METRICS) -> str:
     """A displayed cell: the value, and ``[low, high]`` after a column of ``with_ci`` that has an
     interval (``<column>_ci_low`` and ``<column>_ci_high``)."""
-    text = _f3(row[column])
+    text = _f3(row.get(column, ""))
     if column in with_ci and _has_ci(row, column):
         text += f" [{_f3(row[f'{column}_ci_low'])}, {_f3(row[f'{column}_ci_high'])}]"
     return text
@@ -393,7 +412,7 @@ def html_table(dataset: str, rows: list[dict], recall_ks: Iterable[int] = (1, 5,
 
 
 # ---- the encoder comparison (the paper's Figure 5) ---------------------------------------------
-ENCODER_COLUMNS = ["dataset", "reference", "query", "network", "weights", "layer"]
+ENCODER_COLUMNS = ["dataset", "reference", "query", "model", "network", "weights", "layer"]
 
 
 def _conv_index(layer: str) -> int:
@@ -406,20 +425,27 @@ def encoder_comparison(
 ) -> tuple[list[str], list[dict]]:
     """The encoders side by side on each network's last conv layer, per pair and network.
 
-    ``rows`` are a dataset table's (strings or numbers). For every (reference, query, network,
-    weights) of the ``cnn`` rows, the last conv layer L is the highest ``convN`` with encoder
-    ``none`` (conv6 for AMOSNet/HybridNet, conv5 for CaffeNet/PlaceNet); each encoder's value is
-    its row at layer L, or for a multi-layer label (``conv5+conv6``) the row whose label ends in
-    L. Returns the encoder names (``none`` first, then in order of appearance) and one row per
-    group with ``metric`` per encoder ("" where an encoder has no row there). ``order`` puts
-    those encoders first (the config's order).
+    ``rows`` are a dataset table's (strings or numbers). For every (reference, query, model,
+    network, weights) of the ``cnn`` rows, the last conv layer L is the highest ``convN`` with
+    encoder ``none`` (conv6 for AMOSNet/HybridNet, conv5 for CaffeNet/PlaceNet); each encoder's
+    value is its row at layer L, or for a multi-layer label (``conv5+conv6``) the row whose
+    label ends in L. Returns the encoder names (``none`` first, then in order of appearance) and
+    one row per group with ``metric`` per encoder ("" where an encoder has no row there).
+    ``order`` puts those encoders first (the config's order).
     """
     groups: dict[tuple, dict] = {}
     encoders: list[str] = list(dict.fromkeys(["none", *(order or [])]))
     for r in rows:
         if r["method"] != "cnn":
             continue
-        key = (r["dataset"], r["reference"], r["query"], r["network"], r["weights"])
+        key = (
+            r["dataset"],
+            r["reference"],
+            r["query"],
+            r.get("model", ""),
+            r["network"],
+            r["weights"],
+        )
         groups.setdefault(key, {})[(r["layer"], r["encoder"])] = r
         if r["encoder"] not in encoders:
             encoders.append(r["encoder"])
