@@ -181,6 +181,7 @@ def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
             for r in auc_rows:
                 if (
                     r.get("method") == "cnn"
+                    and r.get("model", "") in (model, "")  # blank in tables of old versions
                     and r.get("weights") == point["weights"]
                     and r.get("layer") == row["layer"]
                     and r.get("encoder") == row["encoder"]
