@@ -469,6 +469,20 @@ def test_cameras_per_world_puts_consecutive_cameras_in_slots_of_one_street():
     assert all(W._shared(one, k, W._camera_rng) is None for k in range(3))
 
 
+def test_the_manifest_says_which_cameras_share_a_street(tmp_path):
+    """cameras_per_world > 1: manifest 'worlds' maps each training camera to its street's world
+    seed (train.supcon.batch_by: world reads it); one camera a world writes none."""
+    from vprscale.synthetic import webcams as W
+
+    conf = {**ARCHIVE, "n_cameras": 4, "images_per_camera": 1, "cameras_per_world": 2}
+    manifest = generate_webcam_archive(conf, tmp_path / "two")
+    seeds = W.camera_world_seeds(W.resolve_webcam_conf(conf))
+    assert manifest["worlds"] == dict(zip(manifest["cameras"], seeds, strict=True))
+    assert len(set(manifest["worlds"].values())) == 2
+    one = generate_webcam_archive({**conf, "cameras_per_world": 1}, tmp_path / "one")
+    assert "worlds" not in one
+
+
 @pytest.mark.parametrize("value", [0, 9, 1.5])
 def test_cameras_per_world_is_checked(value):
     from vprscale.synthetic.webcams import resolve_webcam_conf

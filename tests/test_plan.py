@@ -305,3 +305,20 @@ def test_seeds_fail_before_the_first_job_naming_the_key(model, seeds, message):
     config["models"]["amosnet_random_seed2"] = {"network": "amosnet"}
     with pytest.raises(ConfigError, match=message):
         resolve(config)
+
+
+def test_world_batches_need_an_archive_that_says_which_cameras_share_a_street():
+    config = default_config()
+    config["models"]["amosnet_supcon"] = {
+        "network": "amosnet",
+        "input_size": 127,
+        "init": "kaiming",
+        "input_norm": "lcn",
+        "train_on": "synthetic_amos",
+        "train": {"loss": "supcon", "batch_size": 24, "supcon": {"batch_by": "world"}},
+    }
+    with pytest.raises(ConfigError, match=r"train.supcon.batch_by \(model amosnet_supcon\).*"
+                       r"webcams.synthetic_amos.*cameras_per_world > 1"):  # fmt: skip
+        resolve(copy.deepcopy(config))
+    config["webcams"]["synthetic_amos"]["generate"]["cameras_per_world"] = 4
+    assert resolve(config).train_confs["amosnet_supcon"]["supcon"]["batch_by"] == "world"

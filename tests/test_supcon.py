@@ -123,6 +123,53 @@ def test_place_batches_hold_whole_places_and_depend_on_seed_and_iteration_only()
     assert list(a) == [a.rank_batch(i) for i in range(5, 10)]
 
 
+def test_world_batches_take_whole_streets_before_the_next():
+    """batch_by world: 8 cameras on 2 streets of 4; a batch of 4 places is one street, of 6 one
+    street and 2 cameras of the other; still whole places, from (seed, iteration) alone."""
+    labels = np.repeat(np.arange(8), 3)
+    groups = np.array([0, 0, 0, 0, 1, 1, 1, 1])
+    streets = set()
+    for it in range(6):
+        batch = T.PlaceBatchSampler(labels, 8, 2, 5, 5, 10, groups=groups).rank_batch(it)
+        places = [int(labels[i]) for i, _ in batch[::2]]
+        assert len(set(places)) == 4 and len({int(groups[p]) for p in places}) == 1
+        assert all(
+            labels[a] == labels[b] for (a, _), (b, _) in zip(batch[::2], batch[1::2], strict=True)
+        )
+        streets.add(int(groups[places[0]]))
+        again = T.PlaceBatchSampler(labels, 8, 2, 5, 5, 10, groups=groups).rank_batch(it)
+        assert again == batch
+    assert streets == {0, 1}  # streets in a random order
+    wide = T.PlaceBatchSampler(labels, 12, 2, 5, 5, 10, groups=groups).rank_batch(3)
+    places = [int(labels[i]) for i, _ in wide[::2]]
+    assert len(set(places)) == 6
+    counts = sorted(np.bincount(groups[places], minlength=2))
+    assert counts == [2, 4]  # one whole street, then two of the next
+    anywhere = T.PlaceBatchSampler(labels, 8, 2, 5, 5, 10)
+    mixed = [len({int(groups[labels[i]]) for i, _ in anywhere.rank_batch(it)}) for it in range(10)]
+    assert max(mixed) == 2  # without groups, batches mix the streets
+    with pytest.raises(ValueError, match="2 groups for 8 classes"):
+        T.PlaceBatchSampler(labels, 8, 2, 5, 5, 10, groups=groups[:2])
+
+
+def test_camera_groups_read_the_streets_from_the_archive_manifest(tmp_path):
+    import json
+    from types import SimpleNamespace
+
+    store = SimpleNamespace(cameras=["00000003", "00000001", "00000007"], root=tmp_path)
+    manifest = tmp_path / "manifest.json"
+    manifest.write_text(json.dumps({"worlds": {"00000001": 9, "00000003": 5, "00000007": 9}}))
+    assert T.camera_groups(manifest, store).tolist() == [0, 1, 1]
+    manifest.write_text(json.dumps({"cameras": {}}))
+    with pytest.raises(ValueError, match=f"{manifest}: no 'worlds'.*cameras_per_world > 1"):
+        T.camera_groups(manifest, store)
+    manifest.write_text(json.dumps({"worlds": {"00000001": 9}}))
+    with pytest.raises(ValueError, match="no street for camera.*00000003, 00000007"):
+        T.camera_groups(manifest, store)
+    with pytest.raises(ValueError, match="needs the archive's manifest.json"):
+        T.camera_groups(None, store)
+
+
 def test_place_batches_split_over_ranks_by_whole_places():
     labels = np.repeat(np.arange(5), 4)
     whole = T.PlaceBatchSampler(labels, 6, 2, 0, 5, 10).global_batch(2)
@@ -139,6 +186,7 @@ def test_place_batches_split_over_ranks_by_whole_places():
         ({"supcon": {"temperature": 0}}, "temperature must be positive"),
         ({"supcon": {"images_per_place": 1}}, "images_per_place must be at least 2"),
         ({"supcon": {"margin": 1}}, "unknown key margin"),
+        ({"supcon": {"batch_by": "street"}}, "batch_by must be one of place, world, got 'street'"),
     ],
 )
 def test_supcon_conf_errors_name_the_key(conf, message):
@@ -149,7 +197,12 @@ def test_supcon_conf_errors_name_the_key(conf, message):
 def test_supcon_defaults_and_softmax_is_the_default():
     conf = T.merge_conf({"supcon": {"temperature": 0.2}})
     assert conf["loss"] == "softmax"
-    assert conf["supcon"] == {"temperature": 0.2, "images_per_place": 2, "layer": "conv5"}
+    assert conf["supcon"] == {
+        "temperature": 0.2,
+        "images_per_place": 2,
+        "layer": "conv5",
+        "batch_by": "place",
+    }
 
 
 # ---- a run

@@ -820,9 +820,29 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
     try:
         _restrict_scaling_rows(plan, points)
         _check_place_layers(plan)
+        _check_world_batches(plan)
     except ValueError as err:
         raise ConfigError(str(err)) from None
     return plan
+
+
+def _check_world_batches(plan: Plan) -> None:
+    """``train.supcon.batch_by: world`` needs an archive that says which cameras share a
+    street: a synthetic one with ``generate.cameras_per_world`` > 1 (and its manifest, which a
+    model gets with ``holdout_cameras``)."""
+    for model, conf in plan.train_confs.items():
+        if conf["loss"] != "supcon" or conf["supcon"]["batch_by"] != "world":
+            continue
+        store = plan.models[model].train_on
+        name = plan.subsets[store]["archive"] if store in plan.subsets else store
+        generate = (plan.webcams.get(name) or {}).get("generate") or {}
+        if int(generate.get("cameras_per_world") or 1) < 2 or plan.holdout_file(store) is None:
+            raise ValueError(
+                f"config key train.supcon.batch_by (model {model}): 'world' draws a batch from "
+                f"the cameras of few streets, but webcams.{name} does not say which cameras share "
+                "one: it must be a synthetic archive with generate.cameras_per_world > 1 and "
+                "generate.holdout_cameras > 0 (or set batch_by: place)"
+            )
 
 
 def _check_place_layers(plan: Plan) -> None:

@@ -306,7 +306,9 @@ def generate_webcam_archive(
                                             {file (relative to out_dir), timestamp (ISO 8601),
                                             condition, defect: null|black|truncated|garbage};
                                             with holdout_cameras, "holdout": per held-out
-                                            camera [{file, condition}]
+                                            camera [{file, condition}]; with
+                                            cameras_per_world > 1, "worlds": per training
+                                            camera its street's world seed
         .holdout/{camera_id}/{condition}.jpg
     """
     conf = resolve_webcam_conf(conf)
@@ -372,6 +374,11 @@ def generate_webcam_archive(
         max(1, workers),
     )
     manifest = {"kind": "synthetic_webcams", "seed": seed, "cameras": cameras}
+    if conf["cameras_per_world"] > 1:  # which cameras share a street (train.supcon.batch_by)
+        manifest["worlds"] = {
+            f"{numeric_id:08d}": _world_seed(conf, k, _camera_rng)
+            for k, numeric_id in enumerate(ids)
+        }
     if holdout:
         manifest["holdout"] = holdout
     if route:

@@ -176,6 +176,7 @@ from vprscale.io import load_torch, save_text
 from vprscale.log import logger
 
 __all__ = [
+    "camera_groups",
     "AMP_DTYPES",
     "DEFAULT_TRAIN_CONF",
     "HISTORY_COLUMNS",
@@ -220,6 +221,7 @@ def train(
     inputs: Mapping[str, Any] | None = None,
     places: Any = None,
     keep_checkpoint: bool = False,
+    groups: Any = None,
 ) -> dict:
     """Train ``model`` (a place classifier with one output per store class) on a curated store.
 
@@ -236,6 +238,8 @@ def train(
     ``checkpoint.pt`` (and ``best.pt``) once ``model.pt`` is written; by default both are
     removed then (:func:`~vprscale.deep.train.checkpoint.remove_scratch`), and also when a
     finished run is called again (a run killed between writing model.pt and removing them).
+    ``groups``: each class's street (:func:`camera_groups`), which ``train.supcon.batch_by:
+    world`` draws a batch's places by.
 
     What is resumed is :func:`~vprscale.deep.train.checkpoint.resolve_resume`'s decision: with
     ``resume`` (default) a finished ``model.pt`` of this conf means training is done (its summary
@@ -271,6 +275,7 @@ def train(
             env.world_size,
             env.rank,
             pin_memory=env.device.type == "cuda",
+            groups=groups if state.conf["supcon"]["batch_by"] == "world" else None,
         )
         if start.checkpoint is not None:  # the RNG states last: nothing consumes them before
             restore_rng(start.checkpoint, state)
@@ -300,6 +305,35 @@ def train(
     finally:
         if env.initialized_here:
             dist.destroy_process_group()
+
+
+def camera_groups(manifest: str | os.PathLike | None, store: CuratedStore) -> np.ndarray:
+    """Each class's street, for ``train.supcon.batch_by: world``: the index of its camera's
+    world in the archive manifest's ``worlds`` (written by the synthetic webcam generator when
+    ``generate.cameras_per_world`` > 1). ``ValueError`` naming the file when there is no
+    manifest, no ``worlds`` or a camera without one."""
+    import json
+
+    if not manifest:
+        raise ValueError(
+            "train.supcon.batch_by: world needs the archive's manifest.json (a synthetic webcam "
+            "archive with generate.holdout_cameras and generate.cameras_per_world > 1)"
+        )
+    worlds = json.loads(Path(manifest).read_text()).get("worlds")
+    if not isinstance(worlds, dict) or not worlds:
+        raise ValueError(
+            f"{manifest}: no 'worlds' (which cameras share a street), which "
+            "train.supcon.batch_by: world draws batches by: generate the archive with "
+            "generate.cameras_per_world > 1, or set train.supcon.batch_by: place"
+        )
+    missing = [c for c in store.cameras if c not in worlds]
+    if missing:
+        raise ValueError(
+            f"{manifest}: 'worlds' has no street for camera(s) {', '.join(missing[:5])} of the "
+            f"store {store.root}"
+        )
+    index = {w: i for i, w in enumerate(dict.fromkeys(worlds[c] for c in store.cameras))}
+    return np.array([index[worlds[c]] for c in store.cameras], dtype=np.int64)
 
 
 def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dict:
@@ -361,6 +395,9 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
             spec.input_size, mean, train, resize, spec.input_norm, photometric if train else None
         )
 
+    groups = None
+    if tconf["loss"] == "supcon" and tconf["supcon"]["batch_by"] == "world":
+        groups = camera_groups(inputs.get("holdout"), store)
     places = None
     if inputs.get("holdout"):
         from vprscale.deep.nets import NETWORKS
@@ -388,6 +425,7 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
         meta={**model_meta(mconf, n_classes), **mean_info},
         inputs=started_from,
         places=places,
+        groups=groups,
     )
     chance = 1.0 / n_classes
     if summary.get("val_top1") is not None and summary["val_top1"] <= 1.5 * chance:

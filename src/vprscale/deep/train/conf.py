@@ -65,7 +65,7 @@ DEFAULT_TRAIN_CONF: dict[str, Any] = {
     # images of each camera in a batch (batch_size must be a multiple), and the conv layer whose
     # pyramid-pooled descriptor it trains (the layers after it keep their initial weights).
     "loss": "softmax",
-    "supcon": {"temperature": 0.1, "images_per_place": 2, "layer": "conv5"},
+    "supcon": {"temperature": 0.1, "images_per_place": 2, "layer": "conv5", "batch_by": "place"},
 }
 
 # Keys a resumed run must share with its checkpoint (they change the weights or the history).
@@ -90,7 +90,10 @@ RESULT_KEYS = (
 )
 SELECT_MODES = ("last", "places")
 PHOTOMETRIC_KEYS = ("gamma", "contrast", "brightness", "colour")
-SUPCON_KEYS = ("temperature", "images_per_place", "layer")
+SUPCON_KEYS = ("temperature", "images_per_place", "layer", "batch_by")
+# how a supcon batch draws its places: "place" (any cameras) or "world" (the cameras of as few
+# streets as fill it, so that each place's negatives include its neighbours on its street)
+SUPCON_BATCH_BY = ("place", "world")
 
 AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 
@@ -183,6 +186,11 @@ def _supcon_conf(c: Mapping[str, Any]) -> dict:
     )
     if not isinstance(merged["layer"], str) or not merged["layer"]:
         raise ValueError(f"train.supcon.layer must be a layer name, got {merged['layer']!r}")
+    if merged["batch_by"] not in SUPCON_BATCH_BY:
+        raise ValueError(
+            f"train.supcon.batch_by must be one of {', '.join(SUPCON_BATCH_BY)}, got "
+            f"{merged['batch_by']!r}"
+        )
     if c["loss"] == "supcon" and c["batch_size"] % k:
         raise ValueError(
             f"train.batch_size {c['batch_size']} must be a multiple of "

@@ -142,6 +142,12 @@ class PlaceBatchSampler(StreamBatchSampler):
     enough (else with). Stream positions (each sample's augmentation draws) run
     ``iteration * batch_size ...`` as in the parent; under DDP rank r takes the places
     r, r + world, ... whole, so that every positive pair lies on one rank.
+
+    ``groups`` (one int per class, ``train.supcon.batch_by: world``: the street each camera
+    stands on): a batch's places are then the cameras of as few groups as fill it, groups in a
+    random order and the cameras of each in a random order, so that a place's negatives include
+    the other cameras of its street (a few metres away, as a route's neighbouring frames are)
+    instead of almost only other streets'.
     """
 
     def __init__(
@@ -154,6 +160,7 @@ class PlaceBatchSampler(StreamBatchSampler):
         total_iterations: int,
         num_replicas: int = 1,
         rank: int = 0,
+        groups: np.ndarray | None = None,
     ):
         labels = np.asarray(labels, dtype=np.int64)
         super().__init__(
@@ -181,12 +188,25 @@ class PlaceBatchSampler(StreamBatchSampler):
         self.classes = np.array([c for c, items in enumerate(self.by_class) if len(items) >= 1])
         if len(self.classes) < 2:
             raise ValueError("supcon needs at least 2 classes with train images")
+        self.groups: list[np.ndarray] | None = None
+        if groups is not None:
+            groups = np.asarray(groups, dtype=np.int64)
+            if len(groups) < len(self.by_class):
+                raise ValueError(f"{len(groups)} groups for {len(self.by_class)} classes")
+            of = groups[self.classes]
+            self.groups = [self.classes[of == g] for g in np.unique(of)]
 
     def global_batch(self, iteration: int) -> list[tuple[int, int]]:
         """The whole batch of ``iteration``: ``(item, position)`` place by place."""
         rng = np.random.default_rng([self.seed, 2_000_003, iteration])
         p, k = self.places_per_batch, self.images_per_place
-        places = rng.choice(self.classes, size=p, replace=p > len(self.classes))
+        if self.groups is None:
+            places = rng.choice(self.classes, size=p, replace=p > len(self.classes))
+        else:  # whole streets, in a random order, until the batch is full
+            places = np.concatenate(
+                [rng.permutation(self.groups[g]) for g in rng.permutation(len(self.groups))]
+            )
+            places = places[:p] if len(places) >= p else rng.choice(places, size=p)
         first = iteration * self.batch_size
         batch = []
         for j, c in enumerate(places):
@@ -264,8 +284,10 @@ def build_loaders(
     world: int,
     rank: int,
     pin_memory: bool,
+    groups: np.ndarray | None = None,
 ) -> tuple[StreamBatchSampler, DataLoader, DataLoader]:
-    """This rank's training stream (its sampler and loader) and validation shard loader."""
+    """This rank's training stream (its sampler and loader) and validation shard loader;
+    ``groups``: each class's street, for ``train.supcon.batch_by: world``."""
     train_ds = StoreDataset(store, "train", train_transform, conf["seed"])
     val_ds = StoreDataset(store, "val", val_transform, conf["seed"])
     if conf.get("loss", "softmax") == "supcon":
@@ -278,6 +300,7 @@ def build_loaders(
             conf["iterations"],
             world,
             rank,
+            groups=groups,
         )
     else:
         sampler = StreamBatchSampler(
