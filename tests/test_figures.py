@@ -345,9 +345,8 @@ def test_layer_figure_draws_a_networks_controls_as_one_bar_of_their_spread(tmp_p
         ("amosnet", "trained:amos", "amosnet"),
         ("amosnet", "random-init", "amosnet: 3 controls"),
     }
-    assert bars[("amosnet", "random-init", "amosnet: 3 controls")]["conv5"] == pytest.approx(
-        (0.15, 0.10, 0.20)
-    )
+    pooled = bars[("amosnet", "random-init", "amosnet: 3 controls")]["conv5"]
+    assert pooled == pytest.approx((0.15, 0.10, 0.20, 3))  # median, min, max, controls
     draw_layer_figure("d", _seeded_controls(), tmp_path / "l.svg")
     assert "amosnet: 3 controls (random)" in (tmp_path / "l.svg").read_text()
 

@@ -16,16 +16,15 @@ from __future__ import annotations
 import csv
 import html
 import math
-import statistics
 
 from vprscale.eval.style import (
-    CONTROL_WEIGHTS,
     column_key,
     column_name,
     interval_text,
     is_control,
     metric_cell,
     order_columns,
+    pool_controls,
 )
 from vprscale.io import save_text
 
@@ -86,27 +85,18 @@ def pivot(rows: list[dict], metric: str = "auc") -> dict:
 
 
 def _pool_controls(enc: dict) -> None:
-    """Each network's two or more control columns -> one column of their spread."""
-    networks = dict.fromkeys(c[0] for c in enc["columns"])
-    for network in networks:
-        controls = [c for c in enc["columns"] if c[0] == network and is_control(c[1])]
-        if len(controls) < 2:
-            continue
-        pooled = (network, CONTROL_WEIGHTS, f"{network}: {len(controls)} controls")
-        for layer in enc["layers"]:
-            values = [
-                enc["cells"][(layer, c)][0]
-                for c in controls
-                if (layer, c) in enc["cells"] and not math.isnan(enc["cells"][(layer, c)][0])
-            ]
-            for c in controls:
-                enc["cells"].pop((layer, c), None)
-            if values:
-                median = statistics.median(values)
-                enc["cells"][(layer, pooled)] = [median, min(values), max(values), "", len(values)]
-        at = enc["columns"].index(controls[0])
-        enc["columns"] = [c for c in enc["columns"] if c not in controls]
-        enc["columns"].insert(at, pooled)
+    """Each network's two or more control columns -> one column of their spread
+    (:func:`~vprscale.eval.style.pool_controls`)."""
+    by_column = {c: {} for c in enc["columns"]}
+    for (layer, column), cell in enc["cells"].items():
+        by_column[column][layer] = cell
+    pooled = pool_controls(by_column)
+    enc["columns"] = list(pooled)
+    enc["cells"] = {
+        (layer, column): cell if column in by_column else [*cell[:3], "", cell[3]]
+        for column, cells in pooled.items()
+        for layer, cell in cells.items()
+    }
 
 
 def _mark(enc: dict) -> None:

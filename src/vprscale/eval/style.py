@@ -104,11 +104,12 @@ def pooled_key(network: str, n: int) -> tuple[str, str, str]:
 
 def pool_controls(columns: dict) -> dict:
     """``{column key: {x: (value, low, high)}}`` with each network's two or more control
-    columns replaced by one, :func:`pooled_key`, whose ``x`` is (median, min, max) over the
-    controls that have it: what untrained networks of the architecture get, seed to seed."""
+    columns replaced by one, :func:`pooled_key` (in the first control's place), whose ``x`` is
+    ``(median, min, max, n)`` over the ``n`` controls that have it: what untrained networks of
+    the architecture get, seed to seed."""
     import statistics
 
-    out = dict(columns)
+    pools: dict = {}
     for network in dict.fromkeys(k[0] for k in columns):
         controls = [k for k in columns if k[0] == network and is_control(k[1])]
         if len(controls) < 2:
@@ -118,10 +119,15 @@ def pool_controls(columns: dict) -> dict:
             values = [columns[k][x][0] for k in controls if x in columns[k]]
             values = [v for v in values if not math.isnan(v)]
             if values:
-                pooled[x] = (statistics.median(values), min(values), max(values))
-        for k in controls:
-            del out[k]
-        out[pooled_key(network, len(controls))] = pooled
+                pooled[x] = (statistics.median(values), min(values), max(values), len(values))
+        pools[controls[0]] = (pooled_key(network, len(controls)), pooled)
+        pools.update({k: None for k in controls[1:]})
+    out: dict = {}
+    for key, cells in columns.items():
+        if key not in pools:
+            out[key] = cells
+        elif pools[key] is not None:
+            out[pools[key][0]] = pools[key][1]
     return out
 
 
