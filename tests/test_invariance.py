@@ -624,3 +624,42 @@ def test_a_route_manifest_that_does_not_split_is_named(tmp_path):
     (tmp_path / "manifest.json").write_text(json.dumps(bad))
     with pytest.raises(ValueError, match="route_frames must divide"):
         read_route(tmp_path / "manifest.json")
+
+
+def test_a_regenerated_archive_keeps_no_camera_of_the_last_generation(tmp_path):
+    """Snakemake deletes a job's outputs (the manifest) before a rerun: a regeneration with other
+    cameras used to leave the old camera folders beside the new, and curation took them as
+    classes (16 old + 256 new = 272). The generator's record removes them; curation of a
+    generated archive takes only the cameras its manifest lists."""
+    import logging
+    import shutil
+
+    from vprscale.deep.archive import list_archive
+    from vprscale.deep.curate import generated_cameras
+
+    root = tmp_path / "arch"
+    small = {**ARCHIVE, "n_cameras": 2, "images_per_camera": 2, "holdout_cameras": 0}
+    first = set(generate_webcam_archive(small, root)["cameras"])
+    (root / "manifest.json").unlink()  # as Snakemake does before rerunning the job
+    second = set(generate_webcam_archive({**small, "n_cameras": 3}, root)["cameras"])
+    assert first - second, "the test needs cameras that the second generation does not have"
+    on_disk = {p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")}
+    assert on_disk == second
+    # a stale folder (an archive written before the record existed) is not curated
+    stale = root / "00000001"
+    stale.mkdir()
+    (stale / "20140201_120000.jpg").write_bytes(b"")
+    logger = logging.getLogger("vprscale")
+    records = []
+    handler = logging.Handler()
+    handler.emit = records.append
+    logger.addHandler(handler)
+    try:
+        kept = generated_cameras(root, list_archive(root))
+    finally:
+        logger.removeHandler(handler)
+    assert {camera for camera, _ in kept} == second
+    assert any("00000001" in r.getMessage() for r in records)
+    shutil.rmtree(root / sorted(second)[0])
+    with pytest.raises(ValueError, match="lists 1 camera.*without a folder.*regenerate"):
+        generated_cameras(root, list_archive(root))

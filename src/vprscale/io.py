@@ -122,29 +122,40 @@ def write_image(path: str | os.PathLike, image: np.ndarray) -> None:
         buf.tofile(tmp)
 
 
+GENERATED_RECORD = ".generated.json"  # the sub-folders the last generation wrote (hidden)
+
+
 def clear_generated(out_dir: str | os.PathLike, folders: list[str], listed_key: str) -> None:
     """Before a generator writes into ``out_dir``: remove its old output so nothing stale stays.
 
     Removes ``manifest.json`` first (so an interrupted regeneration is never taken as complete),
-    then the sub-folders in ``folders`` (those about to be written) and those that the old
-    manifest listed under ``listed_key`` (traverses, cameras). Anything else in ``out_dir`` is
+    then the sub-folders in ``folders`` (those about to be written), those that the old
+    manifest listed under ``listed_key`` (traverses, cameras) and those that
+    :data:`GENERATED_RECORD` lists: the record of the last generation, which this call then
+    rewrites with ``folders``. The record matters because Snakemake deletes a job's outputs
+    (the manifest) before a rerun: without it a regeneration with other cameras left the old
+    ones beside the new, and curation took them as classes. Anything else in ``out_dir`` is
     left alone: only what a generator wrote is deleted.
     """
     import shutil
 
     out_dir = Path(out_dir)
-    manifest = out_dir / "manifest.json"
+    manifest, record = out_dir / "manifest.json", out_dir / GENERATED_RECORD
     old: list[str] = []
-    if manifest.is_file():
+    for path, read in ((manifest, lambda d: d.get(listed_key, {})), (record, lambda d: d)):
+        if not path.is_file():
+            continue
         try:
-            old = list(json.loads(manifest.read_text()).get(listed_key, {}))
-        except (ValueError, AttributeError):
-            old = []
-        manifest.unlink()
+            old += [str(name) for name in read(json.loads(path.read_text()))]
+        except (ValueError, AttributeError, TypeError):
+            pass
+    manifest.unlink(missing_ok=True)
     for name in dict.fromkeys([*folders, *old]):
         target = out_dir / name
         if name and "/" not in name and not name.startswith(".") and target.is_dir():
             shutil.rmtree(target)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    save_text(record, json.dumps(list(folders)))
 
 
 # The HDF5 array caches (features, descriptors) are stored with lossless compression: Zstandard

@@ -464,6 +464,41 @@ _RELAX = {
 }
 
 
+def generated_cameras(archive: Path, listing: list[tuple[str, list[Path]]]) -> list:
+    """``listing`` restricted to the cameras a generated archive's ``manifest.json`` lists
+    (``kind: synthetic_webcams``): a camera folder it does not list is another generation's,
+    left behind, and never a class (a warning names it); a listed camera without its folder is
+    an incomplete archive (``ValueError``). A folder without a generator's manifest (a real
+    archive, AMOS) is taken as it is."""
+    manifest = archive / "manifest.json"
+    if not manifest.is_file():
+        return listing
+    try:
+        data = json.loads(manifest.read_text())
+    except ValueError as err:
+        raise ValueError(f"{manifest}: not JSON ({err}); regenerate the archive") from None
+    if not isinstance(data, dict) or data.get("kind") != "synthetic_webcams":
+        return listing
+    listed = set(data.get("cameras") or {})
+    stale = [camera for camera, _ in listing if camera not in listed]
+    if stale:
+        logger.warning(
+            "%s: %d camera folder(s) that its manifest.json does not list (left by another "
+            "generation) are not curated: %s%s",
+            archive,
+            len(stale),
+            ", ".join(stale[:10]),
+            " ..." if len(stale) > 10 else "",
+        )
+    missing = sorted(listed - {camera for camera, _ in listing})
+    if missing:
+        raise ValueError(
+            f"{archive}: manifest.json lists {len(missing)} camera(s) without a folder "
+            f"({', '.join(missing[:5])}): the archive is incomplete; regenerate it"
+        )
+    return [(camera, files) for camera, files in listing if camera in listed]
+
+
 def curate_archive(
     conf: dict[str, Any],
     archive_dir: str | Path,
@@ -484,7 +519,7 @@ def curate_archive(
     num_workers = as_int(num_workers, "num_workers", minimum=1)
     archive, out_dir = Path(archive_dir), Path(out_dir)
     logger.info("curating webcam archive %s -> %s with config %s", archive, out_dir, conf)
-    listing = list_archive(archive)
+    listing = generated_cameras(archive, list_archive(archive))
     _check_paths(archive, out_dir)
     clear_store(out_dir, also=REPORT_FILES)
     out_dir.mkdir(parents=True, exist_ok=True)
