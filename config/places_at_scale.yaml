@@ -5,8 +5,10 @@
 # of 25 for AMOSNet and HybridNet (lr step at 4,800; the pass best on the held-out places kept).
 # Measured (issue 14, Zen 5): at 256 classes softmax stays at chance (loss ln 256) for ~2,000
 # iterations; by 4,000 it tells the 32 held-out places apart at night (conv5 R@1 0.91 against
-# its initial weights' 0.34) and AMOSNet's route night is 0.076 [0.034, 0.131] against its
-# control's 0.016 [0.005, 0.038]. About 15 min of training per model on this 2-core machine.
+# its initial weights' 0.34). On the route (conv5 multiscale), night: AMOSNet 0.076 [0.034, 0.131]
+# against its control's 0.016, HybridNet 0.053 [0.024, 0.105] against 0.007 (both marked above
+# their controls), dusk 0.594 and 0.637 against 0.501 and 0.329; winter level, fog below. The
+# overlay took 32 min over a finished default run (about 15 min of training per model, 2 cores).
 webcams:
   synthetic_amos:
     generate: {n_cameras: 256, images_per_camera: 24}
