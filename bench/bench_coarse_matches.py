@@ -31,10 +31,13 @@ REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO / "src"))
 
 
+NO_CANDIDATE = np.iinfo(np.int64).max  # a query whose every reference was ignored: never near
+
+
 def distance_to_truth(best: np.ndarray, hard) -> np.ndarray:
     """Per query, ``|best[i] - j|`` for the nearest ``j`` with ``hard[i, j]`` true (reference
-    frames); -1 for a query without a true match. ``hard``: a (Q, R) boolean array or sparse
-    matrix (the ground truth's)."""
+    frames); -1 for a query without a true match, :data:`NO_CANDIDATE` for one with a true match
+    but no best match (``best[i] == -1``). ``hard``: a (Q, R) boolean array or sparse matrix."""
     import scipy.sparse as sp
 
     hard = sp.csr_array(hard)
@@ -42,20 +45,18 @@ def distance_to_truth(best: np.ndarray, hard) -> np.ndarray:
     for i in range(hard.shape[0]):
         true = hard.indices[hard.indptr[i] : hard.indptr[i + 1]]
         if len(true):
-            out[i] = int(np.abs(true.astype(np.int64) - int(best[i])).min())
+            near = np.abs(true.astype(np.int64) - int(best[i])).min()
+            out[i] = int(near) if best[i] >= 0 else NO_CANDIDATE
     return out
 
 
 def best_matches(similarity: np.ndarray, hard, soft=None) -> np.ndarray:
-    """Each query's best reference, as the evaluation picks it: the highest similarity (ties:
-    the lowest index), with a soft band's references outside the hard tolerance left out."""
-    import scipy.sparse as sp
+    """Each query's best reference as the evaluation picks it
+    (:func:`vprscale.eval.metrics.best_matches`: the highest similarity, ties to the lowest index,
+    a soft band's references outside the hard tolerance left out; -1 without a candidate)."""
+    from vprscale.eval.metrics import best_matches as evaluation_best
 
-    s = np.array(similarity, dtype=np.float64)
-    if soft is not None:
-        ignored = (sp.csr_array(soft) - sp.csr_array(hard).multiply(sp.csr_array(soft))).toarray()
-        s[ignored.astype(bool)] = -np.inf
-    return np.argmax(s, axis=1)
+    return evaluation_best(similarity, hard, soft=soft, k=1).index
 
 
 def fractions_within(distance: np.ndarray, within: list[int]) -> list[float]:

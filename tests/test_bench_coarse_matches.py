@@ -67,3 +67,10 @@ def test_the_bench_prints_each_models_fractions(tmp_path, capsys):
         bcm.main(["--dataset", "d", "--results", str(results), "--within", "x"])
     with pytest.raises(SystemExit, match="no match files"):
         bcm.main(["--dataset", "e", "--results", str(results)])
+
+
+def test_a_query_without_a_candidate_is_never_near():
+    gt = frame_aligned(2, 3, tolerance=0)
+    distance = bcm.distance_to_truth(np.array([-1, 1]), gt.hard)
+    assert distance.tolist() == [bcm.NO_CANDIDATE, 0]
+    assert bcm.fractions_within(distance, [0, 10]) == [0.5, 0.5]

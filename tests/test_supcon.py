@@ -244,6 +244,33 @@ def test_a_supcon_run_trains_the_layers_up_to_its_descriptor_only(store, tmp_pat
     assert rows[-1]["train_loss"] < rows[0]["train_loss"]
 
 
+def test_a_world_batch_run_needs_its_streets_and_trains_with_them(store, tmp_path):
+    conf = T.merge_conf(
+        {
+            "iterations": 4,
+            "batch_size": 4,
+            "val_every": 4,
+            "checkpoint_every": 4,
+            "loss": "supcon",
+            "supcon": {"layer": "conv1", "batch_by": "world"},
+        }
+    )
+    with pytest.raises(ValueError, match="batch_by is 'world' but no groups were given"):
+        T.train(conf, TapNet(), store, tmp_path / "none", train_tf, val_tf)
+    assert not (tmp_path / "none" / "model.pt").exists()
+    from vprscale.deep.store import read_store
+
+    groups = np.arange(read_store(store).n_classes) // 2  # two cameras a street
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        T.seed_everything(0)
+        T.train(conf, TapNet(), store, tmp_path / "run", train_tf, val_tf, groups=groups)
+    finally:
+        torch.set_num_threads(threads)
+    assert (tmp_path / "run" / "model.pt").is_file()
+
+
 def test_a_supcon_run_resumed_equals_the_uninterrupted_one(store, tmp_path):
     base = {
         "batch_size": 8,

@@ -49,6 +49,7 @@ from vprscale.deep.models import (
 )
 from vprscale.deep.scaling import expand_scaling, scaling_models
 from vprscale.deep.train import merge_conf as merge_train_conf
+from vprscale.deep.train.conf import world_batches
 from vprscale.encoders.encode import EncoderSpec, cnn_rows, encoder_specs
 from vprscale.eval.evaluate import merge_conf as merge_evaluation_conf
 from vprscale.match.sequence import sequence_conf, sequence_runs
@@ -831,7 +832,7 @@ def _check_world_batches(plan: Plan) -> None:
     street: a synthetic one with ``generate.cameras_per_world`` > 1 (and its manifest, which a
     model gets with ``holdout_cameras``)."""
     for model, conf in plan.train_confs.items():
-        if conf["loss"] != "supcon" or conf["supcon"]["batch_by"] != "world":
+        if not world_batches(conf):
             continue
         store = plan.models[model].train_on
         name = plan.subsets[store]["archive"] if store in plan.subsets else store

@@ -8,6 +8,7 @@ import json
 from vprscale.eval.style import (
     baseline_style,
     is_control,
+    model_label,
     network_colour,
     short_weights,
     subplots,
@@ -21,8 +22,7 @@ def pr_label(rec: dict) -> str:
     name does not start with it), with its auc."""
     parts = [rec["method"]]
     if rec.get("network"):
-        model = rec.get("model") or rec["network"]
-        parts.append(model if model.startswith(rec["network"]) else f"{model} ({rec['network']})")
+        parts.append(model_label(rec.get("model", ""), rec["network"]))
         parts.append("/".join(x for x in (rec.get("layer"), rec.get("encoder")) if x))
         if rec.get("weights"):
             parts.append(f"[{short_weights(rec['weights'])}]")

@@ -24,6 +24,7 @@ from vprscale.eval.style import (
     column_key,
     column_name,
     is_control,
+    is_pooled,
     metric_cell,
     network_colour,
     order_columns,
@@ -133,9 +134,7 @@ def draw_layer_figure(
         ax.grid(axis="y", alpha=0.3)
     for ax in list(axes.flat)[len(pairs) :]:
         ax.axis("off")
-    pooled = any(
-        len(k) > 2 and k[2].endswith(" controls") for d in data.values() for k in d["bars"]
-    )
+    pooled = any(is_pooled(k) for d in data.values() for k in d["bars"])
     spread = "; n controls: their median, error bar min-max" if pooled else ""
     fig.suptitle(
         f"{dataset}: {metric} per layer (conv layers {encoder}, fc layers flat; faint hatched: "

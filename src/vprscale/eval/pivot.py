@@ -136,10 +136,6 @@ def _fmt(value: float, low: float, high: float, mark: str = "", n: int | None = 
     return f"{interval_text(value, low, high)} {mark}".rstrip()
 
 
-def _header(column: tuple[str, ...]) -> str:
-    return column_name(column)
-
-
 def _caption(metric: str) -> str:
     return (
         f"Values: `{metric}` [95% bootstrap interval over queries]. Each network's trained "
@@ -157,7 +153,7 @@ def markdown_pivot(dataset: str, data: dict, metric: str = "auc") -> str:
         for encoder, enc in pair["encoders"].items():
             lines += [f"## {reference} (reference) vs {query} (query), encoder `{encoder}`", ""]
             cols = enc["columns"]
-            lines.append("| layer | " + " | ".join(_header(c) for c in cols) + " |")
+            lines.append("| layer | " + " | ".join(column_name(c) for c in cols) + " |")
             lines.append("|---|" + "---|" * len(cols))
             for layer in enc["layers"]:
                 cells = [_fmt(*enc["cells"].get((layer, c), [math.nan] * 3)) for c in cols]
@@ -190,7 +186,7 @@ def html_pivot(dataset: str, data: dict, metric: str = "auc") -> str:
             )
             for c in cols:
                 cls = " class='c'" if is_control(c[1]) else ""
-                parts.append(f"<th{cls}>{esc(_header(c))}</th>")
+                parts.append(f"<th{cls}>{esc(column_name(c))}</th>")
             parts.append("</tr>")
             for layer in enc["layers"]:
                 parts.append(f"<tr><td class='l'>{esc(layer)}</td>")

@@ -97,9 +97,29 @@ def column_key(row: dict) -> tuple[str, str, str]:
     return (row["network"], row["weights"], row.get("model") or "")
 
 
+POOLED_SUFFIX = " controls"
+
+
 def pooled_key(network: str, n: int) -> tuple[str, str, str]:
     """The column of a network's ``n`` (>= 2) controls pooled into one (their spread)."""
-    return (network, CONTROL_WEIGHTS, f"{network}: {n} controls")
+    return (network, CONTROL_WEIGHTS, f"{network}: {n}{POOLED_SUFFIX}")
+
+
+def is_pooled(key: tuple[str, ...]) -> bool:
+    """Whether a column key is :func:`pooled_key`'s (several controls), not one model's."""
+    return (
+        len(key) > 2
+        and is_control(key[1])
+        and key[2].startswith(f"{key[0]}: ")
+        and (key[2].endswith(POOLED_SUFFIX))
+    )
+
+
+def model_label(model: str, network: str) -> str:
+    """A row's model for a label: its name, and its network where the name does not start with
+    it (``amosnet_random``, ``fractal_caffenet (caffenet)``); the network without a model."""
+    model = model or network
+    return model if model.startswith(network) else f"{model} ({network})"
 
 
 def pool_controls(columns: dict) -> dict:

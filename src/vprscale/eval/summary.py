@@ -19,6 +19,7 @@ from vprscale.eval.style import (
     interval_text,
     is_control,
     metric_cell,
+    model_label,
     number,
     short_weights,
     subplots,
@@ -50,18 +51,16 @@ def family(row: dict) -> str | None:
     return _METHOD_FAMILY.get(row["method"])
 
 
-def _model(row: dict) -> str:
-    """The row's model, and its network where the model's name does not start with it."""
-    network = row["network"]
-    model = row.get("model") or network
-    return model if model.startswith(network) else f"{model} ({network})"
+def _cnn_name(row: dict) -> str:
+    """``cnn amosnet_random conv5/none``: method, model (:func:`model_label`), layer/encoder."""
+    model = model_label(row.get("model", ""), row["network"])
+    return f"{row['method']} {model} {row['layer']}/{row['encoder']}"
 
 
 def row_label(row: dict) -> str:
     if not row.get("network"):
         return row["method"]
-    label = f"{row['method']} {_model(row)} {row['layer']}/{row['encoder']}"
-    return f"{label} [{short_weights(row.get('weights', ''))}]"
+    return f"{_cnn_name(row)} [{short_weights(row.get('weights', ''))}]"
 
 
 def labelled_row(row: dict) -> str:
@@ -72,10 +71,7 @@ def labelled_row(row: dict) -> str:
     if not row.get("network"):
         return row["method"]
     role = "random-init control" if is_control(row.get("weights", "")) else "trained"
-    return (
-        f"{row['method']} {_model(row)} {row['layer']}/{row['encoder']}, "
-        f"weights {short_weights(row.get('weights', ''))} ({role})"
-    )
+    return f"{_cnn_name(row)}, weights {short_weights(row.get('weights', ''))} ({role})"
 
 
 def best_rows(rows: list[dict], metric: str = "auc") -> dict:

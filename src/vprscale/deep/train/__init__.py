@@ -140,6 +140,7 @@ from vprscale.deep.train.conf import (
     RESULT_KEYS,
     merge_conf,
     resume_conflicts,
+    world_batches,
 )
 from vprscale.deep.train.data import (
     PlaceBatchSampler,
@@ -251,6 +252,12 @@ def train(
     num_workers = as_int(num_workers, "num_workers", 0)
     out = Path(out_dir)
     _check_select(conf, places)
+    by_world = world_batches(conf)
+    if by_world and groups is None:
+        raise ValueError(
+            "train.supcon.batch_by is 'world' but no groups were given (each class's street: "
+            "camera_groups of the archive's manifest)"
+        )
     env = setup_distributed(device)
     try:
         start = resolve_resume(out, conf, store.summary(), env, resume=resume, inputs=inputs)
@@ -275,7 +282,7 @@ def train(
             env.world_size,
             env.rank,
             pin_memory=env.device.type == "cuda",
-            groups=groups if state.conf["supcon"]["batch_by"] == "world" else None,
+            groups=groups if by_world else None,
         )
         if start.checkpoint is not None:  # the RNG states last: nothing consumes them before
             restore_rng(start.checkpoint, state)
@@ -319,7 +326,10 @@ def camera_groups(manifest: str | os.PathLike | None, store: CuratedStore) -> np
             "train.supcon.batch_by: world needs the archive's manifest.json (a synthetic webcam "
             "archive with generate.holdout_cameras and generate.cameras_per_world > 1)"
         )
-    worlds = json.loads(Path(manifest).read_text()).get("worlds")
+    try:
+        worlds = json.loads(Path(manifest).read_text()).get("worlds")
+    except (OSError, ValueError, AttributeError) as err:
+        raise ValueError(f"{manifest}: not a readable archive manifest ({err})") from None
     if not isinstance(worlds, dict) or not worlds:
         raise ValueError(
             f"{manifest}: no 'worlds' (which cameras share a street), which "
@@ -395,9 +405,7 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
             spec.input_size, mean, train, resize, spec.input_norm, photometric if train else None
         )
 
-    groups = None
-    if tconf["loss"] == "supcon" and tconf["supcon"]["batch_by"] == "world":
-        groups = camera_groups(inputs.get("holdout"), store)
+    groups = camera_groups(inputs.get("holdout"), store) if world_batches(tconf) else None
     places = None
     if inputs.get("holdout"):
         from vprscale.deep.nets import NETWORKS

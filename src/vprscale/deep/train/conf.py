@@ -95,6 +95,12 @@ SUPCON_KEYS = ("temperature", "images_per_place", "layer", "batch_by")
 # streets as fill it, so that each place's negatives include its neighbours on its street)
 SUPCON_BATCH_BY = ("place", "world")
 
+
+def world_batches(conf: Mapping[str, Any]) -> bool:
+    """Whether a merged train conf draws its supcon batches street by street."""
+    return conf["loss"] == "supcon" and conf["supcon"]["batch_by"] == "world"
+
+
 AMP_DTYPES = {"bfloat16": torch.bfloat16, "float16": torch.float16}
 
 
