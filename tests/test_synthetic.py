@@ -265,3 +265,51 @@ def test_webcam_config_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="2014-13"):
         generate_webcam_archive({"months": ["2014-13"]}, tmp_path)
     assert not any(tmp_path.iterdir())
+
+
+def test_webcam_weather_sets_how_often_snow_and_fog_come(tmp_path: Path) -> None:
+    base = {**WEBCAM_CONF, "n_cameras": 3, "images_per_camera": 12, "image_size": [32, 24]}
+    base.update(black_fraction=0.0, corrupt_fraction=0.0)
+    default = generate_webcam_archive(base, tmp_path / "default")
+    explicit = generate_webcam_archive(
+        {
+            **base,
+            "snowy_cameras": 0.5,
+            "snow_probability": 0.75,
+            "fog_probability": 0.08,
+            "rain_probability": 0.1,
+        },
+        tmp_path / "explicit",
+    )
+    assert explicit["cameras"] == default["cameras"]  # the defaults are the generator's old ones
+    wet = generate_webcam_archive(
+        {
+            **base,
+            "snowy_cameras": 1.0,
+            "snow_probability": 1.0,
+            "fog_probability": 1.0,
+            "rain_probability": 0.0,
+        },
+        tmp_path / "wet",
+    )
+    assert list(wet["cameras"]) == list(default["cameras"])
+    changed = 0
+    for camera, entries in default["cameras"].items():
+        for old, new in zip(entries, wet["cameras"][camera], strict=True):
+            assert new["timestamp"] == old["timestamp"]  # the same draws: only weather differs
+            if old["condition"] in ("night", "dusk"):
+                assert new["condition"] == old["condition"]
+            elif old["timestamp"][5:7] == "02":  # every camera snowy, snow always in February
+                assert new["condition"] == "winter"
+            else:
+                assert new["condition"] == "fog"
+            changed += new["condition"] != old["condition"]
+    assert changed > 0
+
+
+def test_webcam_weather_errors_name_the_key(tmp_path: Path) -> None:
+    with pytest.raises(ValueError, match="snowy_cameras"):
+        generate_webcam_archive({"snowy_cameras": 1.5}, tmp_path)
+    with pytest.raises(ValueError, match="fog_probability \\+ rain_probability"):
+        generate_webcam_archive({"fog_probability": 0.7, "rain_probability": 0.5}, tmp_path)
+    assert not any(tmp_path.iterdir())

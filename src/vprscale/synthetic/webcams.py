@@ -37,7 +37,18 @@ DEFAULT_WEBCAM_CONF: dict[str, Any] = {
     "holdout_route_frames": 0,
     "holdout_routes": 1,
     "camera_pose": "mounted",
+    "snowy_cameras": 0.5,
+    "snow_probability": 0.75,
+    "fog_probability": 0.08,
+    "rain_probability": 0.1,
 }
+# The weather of the daytime captures (see condition_for_time): a camera lies in a snowy climate
+# with probability snowy_cameras; there a daytime capture in the snow months is winter with
+# probability snow_probability; any other daytime capture is fog or rain with their
+# probabilities. The defaults give the default archive about 5% winter and 3% fog images (night
+# about 40%, as the hours are); raising them trains on more of those conditions. The draws are the
+# same for any values, so changing one changes only the conditions it governs.
+WEATHER_KEYS = ("snowy_cameras", "snow_probability", "fog_probability", "rain_probability")
 # camera_pose: "mounted" (an AMOS webcam: 1.8-7 m up, 5 m either side of the street's centre,
 # focal length 0.7-1.3 image widths, horizon at 30-50% of the height, aimed up to 20% of the
 # width aside) or "street" (a camera where a vehicle's is, as on the routes: 1.6 m up, within
@@ -52,8 +63,6 @@ SNOW_MONTHS = (12, 1, 2, 3)
 DAY_LENGTH_AMPLITUDE_H = 2.5
 SOLAR_NOON_H = 13.0
 TWILIGHT_H = 0.75
-FOG_PROBABILITY = 0.08
-RAIN_PROBABILITY = 0.1
 MAX_SHAKE_PX = 1.5
 # Held-out places (never a class of training): one capture per condition, day the reference.
 HOLDOUT_CONDITIONS = ("day", "dusk", "night", "winter", "fog")
@@ -96,12 +105,17 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
             f"cameras_per_world must lie in [1, 8] (each camera keeps a 7.5 m slot of the street's "
             f"60 m), got {resolved['cameras_per_world']}"
         )
-    for key in ("black_fraction", "corrupt_fraction"):
+    for key in ("black_fraction", "corrupt_fraction", *WEATHER_KEYS):
         resolved[key] = as_float(resolved[key], key)
         if not 0.0 <= resolved[key] <= 1.0:
             raise ValueError(f"{key} must lie in [0, 1], got {resolved[key]}")
     if resolved["black_fraction"] + resolved["corrupt_fraction"] > 1.0:
         raise ValueError("black_fraction + corrupt_fraction must not exceed 1")
+    if resolved["fog_probability"] + resolved["rain_probability"] > 1.0:
+        raise ValueError(
+            f"fog_probability + rain_probability must not exceed 1, got "
+            f"{resolved['fog_probability']} + {resolved['rain_probability']}"
+        )
     if resolved["seed"] < 0:
         raise ValueError(f"seed must be non-negative, got {resolved['seed']}")
     if resolved["n_cameras"] < 1 or resolved["images_per_camera"] < 1:
@@ -129,13 +143,21 @@ def resolve_webcam_conf(conf: dict[str, Any] | None) -> dict[str, Any]:
     return resolved
 
 
-def condition_for_time(when: datetime, snowy_camera: bool, rng: np.random.Generator) -> str:
+def condition_for_time(
+    when: datetime,
+    snowy_camera: bool,
+    rng: np.random.Generator,
+    weather: dict[str, Any] | None = None,
+) -> str:
     """Capture condition of a webcam image taken at local time ``when``.
 
     Night outside daylight, dusk within ``TWILIGHT_H`` of sunrise or sunset (day length follows
     the month, as at mid-northern latitudes), otherwise day, turned to winter (snow) in the snow
-    months at cameras in a snowy climate, or to fog or rain at random.
+    months at cameras in a snowy climate, or to fog or rain at random. ``weather``: the
+    probabilities of :data:`WEATHER_KEYS` (default :data:`DEFAULT_WEBCAM_CONF`'s); the draws are
+    the same whatever they are.
     """
+    weather = DEFAULT_WEBCAM_CONF if weather is None else weather
     hour = when.hour + when.minute / 60.0 + when.second / 3600.0
     day_length = 12.0 + DAY_LENGTH_AMPLITUDE_H * math.cos(2 * math.pi * (when.month - 6.7) / 12)
     sunrise, sunset = SOLAR_NOON_H - day_length / 2, SOLAR_NOON_H + day_length / 2
@@ -143,12 +165,12 @@ def condition_for_time(when: datetime, snowy_camera: bool, rng: np.random.Genera
         return "night"
     if abs(hour - sunrise) <= TWILIGHT_H or abs(hour - sunset) <= TWILIGHT_H:
         return "dusk"
-    if snowy_camera and when.month in SNOW_MONTHS and rng.random() < 0.75:
+    if snowy_camera and when.month in SNOW_MONTHS and rng.random() < weather["snow_probability"]:
         return "winter"
     draw = rng.random()
-    if draw < FOG_PROBABILITY:
+    if draw < weather["fog_probability"]:
         return "fog"
-    if draw < FOG_PROBABILITY + RAIN_PROBABILITY:
+    if draw < weather["fog_probability"] + weather["rain_probability"]:
         return "rain"
     return "day"
 
@@ -409,11 +431,11 @@ def _render_camera(job) -> tuple[str, list[dict[str, Any]]]:
     camera_id = f"{numeric_id:08d}"
     cam_rng = np.random.default_rng([seed, 2014, 1 + k])
     world, pose = _camera_world(cam_rng, width, _shared(conf, k, _camera_rng), conf["camera_pose"])
-    snowy = bool(cam_rng.random() < 0.5)
+    snowy = bool(cam_rng.random() < conf["snowy_cameras"])
     entries: list[dict[str, Any]] = []
     for j, when in enumerate(_random_timestamps(cam_rng, conf["months"], per_camera)):
         image_rng = np.random.default_rng([seed, 2014, 1 + k, 1 + j])
-        condition_name = condition_for_time(when, snowy, image_rng)
+        condition_name = condition_for_time(when, snowy, image_rng, conf)
         defect = defects.get(j)
         rel = f"{camera_id}/{when:%Y%m%d_%H%M%S}.jpg"
         if defect == "garbage":
