@@ -9,6 +9,10 @@
 # against its control's 0.016, HybridNet 0.053 [0.024, 0.105] against 0.007 (both marked above
 # their controls), dusk 0.594 and 0.637 against 0.501 and 0.329; winter level, fog below. The
 # overlay took 32 min over a finished default run (about 15 min of training per model, 2 cores).
+# Winter and fog are rare in the default weather (5% and 3% of the images). With
+# generate: {snowy_cameras: 1.0, fog_probability: 0.3} AMOSNet's route winter rose to 0.274
+# [0.190, 0.362] (control 0.239) and fog to 0.111, night 0.071, dusk fell to 0.472. Its held-out
+# places scored the same as this overlay's (mean conv5 AUC 0.90), so the weather stays the default.
 webcams:
   synthetic_amos:
     generate: {n_cameras: 256, images_per_camera: 24}
