@@ -296,7 +296,7 @@ def test_webcam_weather_sets_how_often_snow_and_fog_come(tmp_path: Path) -> None
     changed = 0
     for camera, entries in default["cameras"].items():
         for old, new in zip(entries, wet["cameras"][camera], strict=True):
-            assert new["timestamp"] == old["timestamp"]  # the same draws: only weather differs
+            assert new["timestamp"] == old["timestamp"]  # capture times do not depend on weather
             if old["condition"] in ("night", "dusk"):
                 assert new["condition"] == old["condition"]
             elif old["timestamp"][5:7] == "02":  # every camera snowy, snow always in February

@@ -46,8 +46,9 @@ DEFAULT_WEBCAM_CONF: dict[str, Any] = {
 # with probability snowy_cameras; there a daytime capture in the snow months is winter with
 # probability snow_probability; any other daytime capture is fog or rain with their
 # probabilities. The defaults give the default archive about 5% winter and 3% fog images (night
-# about 40%, as the hours are); raising them trains on more of those conditions. The draws are the
-# same for any values, so changing one changes only the conditions it governs.
+# about 40%, as the hours are); raising them trains on more of those conditions. Worlds, poses,
+# capture times, night and dusk do not depend on them; a daytime capture at a camera whose
+# snowiness changed draws once more or less, so its transients (cars, clouds) may differ too.
 WEATHER_KEYS = ("snowy_cameras", "snow_probability", "fog_probability", "rain_probability")
 # camera_pose: "mounted" (an AMOS webcam: 1.8-7 m up, 5 m either side of the street's centre,
 # focal length 0.7-1.3 image widths, horizon at 30-50% of the height, aimed up to 20% of the
@@ -154,8 +155,9 @@ def condition_for_time(
     Night outside daylight, dusk within ``TWILIGHT_H`` of sunrise or sunset (day length follows
     the month, as at mid-northern latitudes), otherwise day, turned to winter (snow) in the snow
     months at cameras in a snowy climate, or to fog or rain at random. ``weather``: the
-    probabilities of :data:`WEATHER_KEYS` (default :data:`DEFAULT_WEBCAM_CONF`'s); the draws are
-    the same whatever they are.
+    probabilities of :data:`WEATHER_KEYS` (default :data:`DEFAULT_WEBCAM_CONF`'s). The snow
+    draw is made only at a snowy camera in the snow months, so the draws that follow it (fog,
+    rain, then the capture's transients) shift when ``snowy_camera`` changes.
     """
     weather = DEFAULT_WEBCAM_CONF if weather is None else weather
     hour = when.hour + when.minute / 60.0 + when.second / 3600.0
