@@ -150,6 +150,35 @@ def test_lcn_removes_a_brightness_offset_and_a_contrast_gain():
     assert np.abs(darker.astype(int) - out).mean() < 3.0
 
 
+def test_lcn_colour_is_lcn_as_lightness_with_the_image_colours():
+    rng = np.random.default_rng(7)
+    base = cv2.GaussianBlur(rng.random((96, 96)).astype(np.float32), (0, 0), 2) * 400
+    grey = np.clip(base - base.mean() + 90, 0, 255).astype(np.uint8)
+    image = np.repeat(grey[:, :, None], 3, axis=2)
+    lcn = normalise_input(image, "lcn")
+    colour = normalise_input(image, "lcn_colour")
+    assert colour.shape == image.shape and colour.dtype == np.uint8
+    # a grey image has no colour to keep: a grey output whose L* is lcn's grey (up to rounding)
+    assert np.abs(colour[:, :, 0].astype(int) - colour[:, :, 2]).max() <= 2
+    colour_l = cv2.cvtColor(colour, cv2.COLOR_RGB2LAB)[:, :, 0].astype(int)
+    assert np.abs(colour_l - lcn[:, :, 0]).max() <= 2
+    # a red left half and a blue right half keep their hues; lightness is lcn's, so a brighter
+    # copy (an offset) gives the same lightness
+    tinted = image.astype(np.int32)
+    tinted[:, :48, 0] += 60
+    tinted[:, 48:, 2] += 60
+    tinted = np.clip(tinted, 0, 255).astype(np.uint8)
+    out = normalise_input(tinted, "lcn_colour").astype(int)
+    assert (out[:, :48, 0] > out[:, :48, 2]).mean() > 0.95
+    assert (out[:, 48:, 2] > out[:, 48:, 0]).mean() > 0.95
+    lightness = cv2.cvtColor(out.astype(np.uint8), cv2.COLOR_RGB2LAB)[:, :, 0].astype(int)
+    brighter = normalise_input(
+        np.clip(tinted.astype(int) + 30, 0, 255).astype(np.uint8), "lcn_colour"
+    )
+    brighter_l = cv2.cvtColor(brighter, cv2.COLOR_RGB2LAB)[:, :, 0].astype(int)
+    assert np.abs(brighter_l - lightness).mean() < 2.0
+
+
 def test_clahe_and_unknown_front_ends():
     image = np.random.default_rng(2).integers(0, 80, (32, 32, 3)).astype(np.uint8)
     out = normalise_input(image, "clahe")

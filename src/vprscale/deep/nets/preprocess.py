@@ -32,7 +32,9 @@ channel to mean 128 and the image's grey standard deviation to 48), ``histeq`` (
 equalisation, three equal channels), ``clahe`` (CLAHE on the L* channel of CIELAB) or ``lcn``
 (local contrast normalisation of the grey image: a slight noise blur, then each pixel less its
 Gaussian neighbourhood's mean over that neighbourhood's standard deviation, the neighbourhood
-fields computed at a lower resolution; three equal channels; see :data:`LCN_SIGMA_FRACTION`).
+fields computed at a lower resolution; three equal channels; see :data:`LCN_SIGMA_FRACTION`) or
+``lcn_colour`` (that normalised grey as CIELAB's L*, with the image's own a* and b*: lcn that
+keeps the colours).
 For
 training, photometric augmentation (``photometric``, :class:`Photometric`) draws a random gamma,
 contrast, brightness and per-channel gain first, as the common training recipes' colour jitter.
@@ -74,7 +76,7 @@ RESIZE = 256
 
 Rng = np.random.Generator | torch.Generator | None
 
-INPUT_NORMS = ("none", "standardise", "histeq", "clahe", "lcn")
+INPUT_NORMS = ("none", "standardise", "histeq", "clahe", "lcn", "lcn_colour")
 STANDARD_STD = 48.0  # the grey standard deviation of a ``standardise``d image (0-255 scale)
 # lcn: local contrast normalisation of the grey image (Jarrett et al., ICCV 2009; Pinto et al.),
 # scales relative to the image side so that it does the same at any resize: noise blur
@@ -103,7 +105,7 @@ def normalise_input(image: np.ndarray, norm: str = "none") -> np.ndarray:
     if norm == "histeq":
         grey = cv2.equalizeHist(cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY))
         return np.repeat(grey[:, :, None], 3, axis=2)
-    if norm == "lcn":
+    if norm in ("lcn", "lcn_colour"):
         side = min(image.shape[:2])
         grey = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY).astype(np.float32)
         grey = cv2.GaussianBlur(grey, (0, 0), side * LCN_BLUR_FRACTION)
@@ -112,7 +114,12 @@ def normalise_input(image: np.ndarray, norm: str = "none") -> np.ndarray:
         spread = np.sqrt(_smooth(centred * centred, sigma))
         out = centred / np.maximum(spread, LCN_FLOOR) * STANDARD_STD + 128.0
         out = np.clip(out + 0.5, 0, 255).astype(np.uint8)
-        return np.repeat(out[:, :, None], 3, axis=2)
+        if norm == "lcn":
+            return np.repeat(out[:, :, None], 3, axis=2)
+        # lcn_colour: the normalised grey as CIELAB's L*, the image's own a*, b* kept
+        lab = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2LAB)
+        lab[:, :, 0] = out
+        return cv2.cvtColor(lab, cv2.COLOR_LAB2RGB)
     if norm == "clahe":
         lab = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2LAB)
         clahe = cv2.createCLAHE(clipLimit=2.0, tileGridSize=(8, 8))
