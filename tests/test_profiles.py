@@ -341,3 +341,34 @@ def test_a_training_estimate_grows_with_batch_and_input(paper_plan):
     assert JobResources(plan).train_model("amosnet") > base
     prof = network_profile("amosnet", 227)
     assert base * MB > 5 * prof.params * FLOAT  # weights, gradients, momentum, copies
+
+
+def _merged(base: dict, over: dict) -> dict:
+    """Snakemake's merge of a later --configfile over an earlier one (nested mappings merged)."""
+    out = copy.deepcopy(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            out[key] = _merged(out[key], value)
+        else:
+            out[key] = copy.deepcopy(value)
+    return out
+
+
+@pytest.mark.parametrize(
+    "overlay", ["places_at_scale.yaml", "places_at_scale_colour.yaml", "control_seeds.yaml"]
+)
+def test_the_default_configs_overlays_dry_run(tmp_path, overlay):
+    default, extra = REPO / "config" / "config.yaml", REPO / "config" / overlay
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--directory", str(tmp_path)]
+    cmd += ["-n", "--configfile", str(default), str(extra)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, f"dry run failed:\n{proc.stdout}\n{proc.stderr}"
+    assert job_counts(proc.stdout)["train_model"] >= 3
+    config = _merged(yaml.safe_load(default.read_text()), yaml.safe_load(extra.read_text()))
+    plan = resolve(config)
+    for trained, control in (("amosnet", "amosnet_random"), ("hybridnet", "hybridnet_random")):
+        # a control has its trained model's front end, so trained-vs-control measures training
+        norm = plan.train_model(trained)["model"]["input_norm"]
+        assert config["models"][control]["input_norm"] == norm
+    if overlay == "places_at_scale_colour.yaml":
+        assert norm == "lcn_colour"
