@@ -13,6 +13,8 @@
 #   0.321 [0.228, 0.423], fog 0.240 [0.163, 0.332], all disjoint from its control's (0.206,
 #   0.003, 0.083 [0.045, 0.151]); winter 0.047 [0.024, 0.089] below it (0.136).
 # The fractal CaffeNet (HybridNet's conv1-5) and caffenet_random keep lcn.
+# With generate: {snowy_cameras: 1.0, fog_probability: 0.3}: test winter 0.097, fog 0.436, dusk 0.824,
+# night 0.215; held-out routes prefer the default weather (mean conv5 AUC 0.340 against 0.314).
 webcams:
   synthetic_amos:
     generate: {n_cameras: 256, images_per_camera: 24}
