@@ -73,6 +73,15 @@ def save_json(path: str | os.PathLike, obj: Any) -> None:
         tmp.write_text(json.dumps(obj, indent=2, sort_keys=False) + "\n")
 
 
+def read_json(path: str | os.PathLike, hint: str = "") -> Any:
+    """The JSON value in ``path``; a file that is not JSON is a ``ValueError`` naming it, with
+    ``hint`` (what to do) after the parser's message."""
+    try:
+        return json.loads(Path(path).read_text())
+    except ValueError as err:
+        raise ValueError(f"{path}: not valid JSON ({err}){hint}") from None
+
+
 def save_text(path: str | os.PathLike, text: str) -> None:
     """Write text atomically."""
     with atomic_path(path) as tmp:

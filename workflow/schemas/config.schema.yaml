@@ -409,7 +409,7 @@ definitions:
       train_on: {description: "A webcam archive (webcams:, curated first) or a fractal store (fractals:) to train on; null = not trained.", type: [string, "null"], default: null}
       train: {description: "This model's training settings, merged over the shared train: section.", type: object, default: {}}
       mean_file: {description: "A mean image subtracted instead of the network's per-channel mean: a (3, 256, 256) B, G, R .npy (the authors' amosnet_mean.npy for AMOSNet/HybridNet caffemodels) or a .binaryproto; cropped like the image. null = the per-channel mean.", type: [string, "null"], default: null}
-      input_norm: {description: "Per-image front end before Caffe's mean subtraction, the same for training, references and queries (vprscale.deep.nets.preprocess.normalise_input): none (Caffe's), standardise, histeq (grey histogram equalisation), clahe (on L*) lcn (local contrast normalisation of the grey image) or lcn_colour (lcn's grey as CIELAB's L*, the image's a*, b* kept).", enum: [none, standardise, histeq, clahe, lcn, lcn_colour], default: none}
+      input_norm: {description: "Per-image front end before Caffe's mean subtraction, the same for training, references and queries (vprscale.deep.nets.preprocess.normalise_input): none (Caffe's), standardise, histeq (grey histogram equalisation), clahe (on L*), lcn (local contrast normalisation of the grey image) or lcn_colour (lcn's grey as CIELAB's L*, the image's a*, b* kept).", enum: [none, standardise, histeq, clahe, lcn, lcn_colour], default: none}
   webcam_archive:
     type: object
     additionalProperties: false

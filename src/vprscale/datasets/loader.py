@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from vprscale.io import read_json
 
 from . import groundtruth as gt
 from .index import IMAGE_SUFFIXES, TraverseIndex, list_images, natural_key  # noqa: F401
@@ -84,10 +85,7 @@ class Dataset:
         path = self.root / "manifest.json"
         if not path.is_file():
             return None
-        try:
-            manifest = json.loads(path.read_text())
-        except ValueError as err:
-            raise ValueError(f"{path}: not valid JSON ({err})") from None
+        manifest = read_json(path)
         entry = manifest.get("traverses", {}).get(traverse) if isinstance(manifest, dict) else None
         if not isinstance(entry, dict) or "images" not in entry:
             return None

@@ -130,7 +130,7 @@ from vprscale.deep.store import (
     write_store,
 )
 from vprscale.defaults import as_float, as_int, merge_defaults
-from vprscale.io import atomic_path, save_text
+from vprscale.io import atomic_path, read_json, save_text
 from vprscale.log import job_threads, logger
 
 DEFAULT_CURATE_CONF: dict[str, Any] = {
@@ -473,10 +473,7 @@ def generated_cameras(archive: Path, listing: list[tuple[str, list[Path]]]) -> l
     manifest = archive / "manifest.json"
     if not manifest.is_file():
         return listing
-    try:
-        data = json.loads(manifest.read_text())
-    except ValueError as err:
-        raise ValueError(f"{manifest}: not JSON ({err}); regenerate the archive") from None
+    data = read_json(manifest, "; regenerate the archive")
     if not isinstance(data, dict) or data.get("kind") != "synthetic_webcams":
         return listing
     listed = set(data.get("cameras") or {})

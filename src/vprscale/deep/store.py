@@ -25,7 +25,6 @@ from __future__ import annotations
 import csv
 import hashlib
 import io
-import json
 import shutil
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import astuple, dataclass, field
@@ -33,7 +32,7 @@ from pathlib import Path
 from typing import Any
 
 from vprscale.defaults import as_int
-from vprscale.io import save_json, save_text
+from vprscale.io import read_json, save_json, save_text
 
 STORE_FILE = "store.json"
 MANIFEST_FILE = "manifest.csv"
@@ -209,10 +208,7 @@ def read_store(store_dir: str | Path) -> CuratedStore:
             f"{root} is incomplete or not a curated store: no {STORE_FILE} "
             "(curation did not finish there; rerun it)"
         )
-    try:
-        meta = json.loads(store_file.read_text())
-    except ValueError as err:
-        raise ValueError(f"{store_file} is not valid JSON: {err}") from None
+    meta = read_json(store_file, "; rerun curation")
     if not isinstance(meta, dict) or meta.get("kind") != STORE_KIND:
         raise ValueError(f"{store_file} is not a curated store's (kind != {STORE_KIND!r})")
     try:
