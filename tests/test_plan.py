@@ -322,3 +322,15 @@ def test_world_batches_need_an_archive_that_says_which_cameras_share_a_street():
         resolve(copy.deepcopy(config))
     config["webcams"]["synthetic_amos"]["generate"]["cameras_per_world"] = 4
     assert resolve(config).train_confs["amosnet_supcon"]["supcon"]["batch_by"] == "world"
+
+
+def test_extraction_expects_the_meta_that_the_model_rules_write(plan):
+    """Every model's expected model-file meta (extract_features refuses another) is what
+    init_model and training write for the config's model, so no fresh run trips the check."""
+    from vprscale.deep.models import model_conf, model_meta
+
+    for m in plan.models:
+        meta = model_meta(model_conf(plan.config, m), 10)
+        expect = plan.extract_features(m)["expect"]
+        found = {**meta, "input_norm": meta.get("input_norm", "none")}
+        assert {k: found[k] for k in expect} == expect, m

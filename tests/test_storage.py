@@ -5,6 +5,7 @@
 from __future__ import annotations
 
 import json
+import re
 
 import h5py
 import numpy as np
@@ -188,3 +189,27 @@ def test_a_truncated_compressed_feature_file_names_itself(tmp_path):
     ):
         with pytest.raises(OSError, match=r"f\.h5: cannot read this feature file .* --force "):
             read()
+
+
+def test_extraction_refuses_a_model_file_of_another_config(tmp_path):
+    """A model.pt left from an older config (a results tree copied without .snakemake/, whose
+    params trigger cannot fire) is refused, naming the file, the key and both values."""
+    from vprscale.deep.extract import extract_features
+
+    index, model = _traverse(tmp_path), _model(tmp_path)
+    expect = {"network": "amosnet", "input_size": 67, "input_norm": "none"}
+    expect["weights"] = "random-init"
+    base = {"model": "m", "weights": "random-init", "layers": ["conv5"], "dtype": "float32"}
+    conf = {**base, "batch_size": 2, "channels_last": False, "expect": expect}
+    extract_features(conf, {"model": model, "index": index}, tmp_path / "ok.h5")
+    assert (tmp_path / "ok.h5").is_file()
+    for key, value, shown in (
+        ("input_norm", "lcn_colour", "input_norm 'none' (the config says 'lcn_colour')"),
+        ("input_size", 127, "input_size 67 (the config says 127)"),
+        ("weights", "trained:x", "weights 'random-init' (the config says 'trained:x')"),
+    ):
+        bad = {**conf, "expect": {**expect, key: value}}
+        with pytest.raises(ValueError, match=re.escape(shown)) as err:
+            extract_features(bad, {"model": model, "index": index}, tmp_path / f"{key}.h5")
+        assert str(model) in str(err.value)
+        assert not (tmp_path / f"{key}.h5").exists()

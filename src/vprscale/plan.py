@@ -470,9 +470,24 @@ class Plan:
             "model": model,
             "weights": self.weights[model],
             "layers": self.extract_layers[model],
+            # what the model file must say it is (a results tree copied without Snakemake's
+            # metadata keeps a model.pt of an older config that no rerun trigger sees)
+            "expect": self.model_file_expect(model),
             "dtype": c["feature_dtype"],
             "batch_size": c["batch_size"],
             "channels_last": c["channels_last"],
+        }
+
+    def model_file_expect(self, model: str) -> dict:
+        """The meta a model file of ``model`` must have for the configured model (its network,
+        input size, front end and weights label), checked by
+        :func:`vprscale.deep.extract.check_model_meta`."""
+        spec = self.models[model]
+        return {
+            "network": spec.network,
+            "input_size": spec.input_size,
+            "input_norm": spec.input_norm,
+            "weights": self.weights[model],
         }
 
     def model_init_inputs(self, model: str) -> dict:

@@ -48,6 +48,34 @@ def mean_for(meta: dict, resize: int):
     return mean
 
 
+def check_model_meta(meta: dict, expect: dict | None, path) -> None:
+    """Refuse a model file whose meta is not the configured model's (``expect``: ``network``,
+    ``input_size``, ``input_norm``, ``weights``), naming the file, each key and both values.
+
+    Snakemake reruns a model whose config changed only from its metadata (``.snakemake/``); a
+    results tree copied or restored without it keeps the old ``model.pt``, and features of an
+    old front end would otherwise be reported under the new config."""
+    if not expect:
+        return
+    found = {
+        "network": meta.get("network"),
+        "input_size": int(meta["input_size"]) if meta.get("input_size") is not None else None,
+        "input_norm": meta.get("input_norm", "none"),
+        "weights": meta.get("weights"),
+    }
+    wrong = [
+        f"{key} {found[key]!r} (the config says {value!r})"
+        for key, value in expect.items()
+        if key in found and found[key] != value
+    ]
+    if wrong:
+        raise ValueError(
+            f"{path}: the model file is not the configured model: {'; '.join(wrong)}. It was "
+            "made under another config; rerun its job (snakemake --forcerun init_model or "
+            "train_model, or delete the file) so that it is rebuilt"
+        )
+
+
 def extract_features(
     conf: dict, inputs: dict, output: str, threads: int = 1
 ) -> dict[str, tuple[int, ...]]:
@@ -73,6 +101,7 @@ def extract_features(
     torch.set_num_threads(max(1, threads))
     model_name, label, layers = conf["model"], conf["weights"], list(conf["layers"])
     model, meta = load_model(inputs["model"])
+    check_model_meta(meta, conf.get("expect"), inputs["model"])
     network = meta["network"]
     index = load_index(inputs["index"])
     paths = index.verify()
