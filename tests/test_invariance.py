@@ -222,6 +222,35 @@ def test_train_conf_photometric_is_checked_by_key():
     }
 
 
+def test_saturation_and_greyscale_augmentation():
+    from vprscale.deep.nets.preprocess import GREY_WEIGHTS_RGB
+
+    image = np.random.default_rng(3).integers(0, 255, (40, 40, 3)).astype(np.uint8)
+    rng = np.random.default_rng
+    grey = Photometric(greyscale=1.0)(image, rng(1))
+    luma = image.astype(np.float32) @ np.array(GREY_WEIGHTS_RGB, np.float32)
+    assert (grey[..., 0] == grey[..., 1]).all() and (grey[..., 1] == grey[..., 2]).all()
+    assert np.abs(grey[..., 0].astype(np.float32) - luma).max() <= 0.5 + 1e-3
+    # greyscale p: about p of the draws; saturation keeps each pixel's grey, scales its colour
+    made_grey = [
+        (lambda o: (o[..., 0] == o[..., 2]).all())(Photometric(greyscale=0.3)(image, rng(i)))
+        for i in range(200)
+    ]
+    assert 0.2 < np.mean(made_grey) < 0.4
+    for seed in range(5):
+        out = Photometric(saturation=0.8)(image, rng(seed)).astype(np.float32)
+        u = rng(seed).random()  # the one draw: saturation 1 + (2u - 1) 0.8
+        factor = 1.0 + (2.0 * u - 1.0) * 0.8
+        want = luma[..., None] + factor * (image - luma[..., None])
+        inside = (want > 1) & (want < 254)  # away from the clip
+        assert np.abs(out - want)[inside].max() <= 0.5 + 1e-3
+    # the merged conf holds them only when set, and checks them
+    assert "saturation" not in T.merge_conf({})["photometric"]
+    assert T.merge_conf({"photometric": {"greyscale": 1}})["photometric"]["greyscale"] == 1.0
+    with pytest.raises(ValueError, match=r"train.photometric.saturation must lie in \[0, 1\]"):
+        T.merge_conf({"photometric": {"saturation": 1.5}})
+
+
 # ---- the place validation during training
 
 

@@ -76,6 +76,7 @@ RESIZE = 256
 
 Rng = np.random.Generator | torch.Generator | None
 
+GREY_WEIGHTS_RGB = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma, as cv2's RGB2GRAY
 INPUT_NORMS = ("none", "standardise", "histeq", "clahe", "lcn", "lcn_colour")
 STANDARD_STD = 48.0  # the grey standard deviation of a ``standardise``d image (0-255 scale)
 # lcn: local contrast normalisation of the grey image (Jarrett et al., ICCV 2009; Pinto et al.),
@@ -147,16 +148,24 @@ def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
 class Photometric:
     """Random photometric augmentation of a uint8 RGB image (training only): gamma
     ``exp(U(-g, g))``, contrast ``1 + U(-c, c)`` about the image mean, brightness ``U(-b, b)``
-    (x 255), and per-channel gains ``1 + U(-k, k)``; all zero = off."""
+    (x 255), per-channel gains ``1 + U(-k, k)``, saturation ``1 + U(-s, s)`` (each pixel's
+    distance from its grey, as torchvision's ColorJitter), and, with probability
+    ``greyscale``, the image made grey (SimCLR's random greyscale); all zero = off. A zero
+    setting draws nothing, so settings that leave a key at zero keep the other draws."""
 
     gamma: float = 0.0
     contrast: float = 0.0
     brightness: float = 0.0
     colour: float = 0.0
+    saturation: float = 0.0
+    greyscale: float = 0.0
 
     @property
     def on(self) -> bool:
-        return any((self.gamma, self.contrast, self.brightness, self.colour))
+        return any(
+            (self.gamma, self.contrast, self.brightness, self.colour)
+            + (self.saturation, self.greyscale)
+        )
 
     def __call__(self, image: np.ndarray, rng: Rng) -> np.ndarray:
         if not self.on:
@@ -168,6 +177,11 @@ class Photometric:
         x = (image.astype(np.float32) / 255.0) ** g * 255.0
         x = (x - x.mean()) * c + x.mean() + b
         x *= k
+        sat = 1.0 + _uniform(rng, self.saturation)
+        grey = self.greyscale > 0 and _uniform(rng, 0.5) + 0.5 < self.greyscale
+        if sat != 1.0 or grey:
+            luma = x @ np.array(GREY_WEIGHTS_RGB, np.float32)
+            x = luma[..., None] + (0.0 if grey else sat) * (x - luma[..., None])
         return np.clip(x + 0.5, 0, 255).astype(np.uint8)
 
 

@@ -48,7 +48,9 @@ DEFAULT_TRAIN_CONF: dict[str, Any] = {
     "deterministic": True,
     # Photometric augmentation of training images (not in the paper; 0 = off): random gamma
     # exp(U(-gamma, gamma)), contrast 1 + U(-c, c), brightness U(-b, b) x 255 and per-channel
-    # gains 1 + U(-colour, colour), drawn per sample before the model's input_norm front end.
+    # gains 1 + U(-colour, colour), drawn per sample before the model's input_norm front end;
+    # also saturation (1 + U(-s, s), in [0, 1]) and greyscale (a probability), which the merged
+    # conf holds only when set.
     "photometric": {"gamma": 0.0, "contrast": 0.0, "brightness": 0.0, "colour": 0.0},
     # The layer whose held-out place recognition goes into history.csv (every layer's goes into
     # places.csv), when the run has held-out places (vprscale.deep.train.places).
@@ -90,6 +92,9 @@ RESULT_KEYS = (
 )
 SELECT_MODES = ("last", "places")
 PHOTOMETRIC_KEYS = ("gamma", "contrast", "brightness", "colour")
+# set only when non-zero in the merged conf, so that every conf written before they existed (and
+# its cached models' params) stays as it was
+PHOTOMETRIC_EXTRA_KEYS = ("saturation", "greyscale")
 SUPCON_KEYS = ("temperature", "images_per_place", "layer", "batch_by")
 # how a supcon batch draws its places: "place" (any cameras) or "world" (the cameras of as few
 # streets as fill it, so that each place's negatives include its neighbours on its street)
@@ -136,12 +141,16 @@ def merge_conf(conf: Mapping[str, Any] | None = None) -> dict:
         raise ValueError(
             f"train.amp_dtype must be one of {', '.join(AMP_DTYPES)}, got {c['amp_dtype']!r}"
         )
-    photometric = _sub_mapping(c, "photometric", PHOTOMETRIC_KEYS)
+    photometric = _sub_mapping(c, "photometric", PHOTOMETRIC_KEYS + PHOTOMETRIC_EXTRA_KEYS)
     merged = {}
-    for key in PHOTOMETRIC_KEYS:
-        merged[key] = as_float(photometric.get(key, 0.0), f"train.photometric.{key}")
-        if not 0.0 <= merged[key] < 1.0:
-            raise ValueError(f"train.photometric.{key} must lie in [0, 1), got {merged[key]!r}")
+    for key in PHOTOMETRIC_KEYS + PHOTOMETRIC_EXTRA_KEYS:
+        value = as_float(photometric.get(key, 0.0), f"train.photometric.{key}")
+        closed = key in PHOTOMETRIC_EXTRA_KEYS  # saturation 1 = up to grey; greyscale 1 = all
+        if not (0.0 <= value <= 1.0 if closed else 0.0 <= value < 1.0):
+            bounds = "[0, 1]" if closed else "[0, 1)"
+            raise ValueError(f"train.photometric.{key} must lie in {bounds}, got {value!r}")
+        if key in PHOTOMETRIC_KEYS or value:
+            merged[key] = value
     c["photometric"] = merged
     if not isinstance(c["place_layer"], str) or not c["place_layer"]:
         raise ValueError(f"train.place_layer must be a layer name, got {c['place_layer']!r}")
