@@ -355,7 +355,13 @@ def _merged(base: dict, over: dict) -> dict:
 
 
 @pytest.mark.parametrize(
-    "overlay", ["places_at_scale.yaml", "places_at_scale_colour.yaml", "control_seeds.yaml"]
+    "overlay",
+    [
+        "places_at_scale.yaml",
+        "places_at_scale_colour.yaml",
+        "places_at_scale_weather.yaml",
+        "control_seeds.yaml",
+    ],
 )
 def test_the_default_configs_overlays_dry_run(tmp_path, overlay):
     default, extra = REPO / "config" / "config.yaml", REPO / "config" / overlay
@@ -370,5 +376,9 @@ def test_the_default_configs_overlays_dry_run(tmp_path, overlay):
         # a control has its trained model's front end, so trained-vs-control measures training
         norm = plan.train_model(trained)["model"]["input_norm"]
         assert config["models"][control]["input_norm"] == norm
-    if overlay == "places_at_scale_colour.yaml":
+    if overlay in ("places_at_scale_colour.yaml", "places_at_scale_weather.yaml"):
         assert norm == "lcn_colour"
+    if overlay == "places_at_scale_weather.yaml":  # the weather the held-out routes chose
+        weather = plan.webcams["synthetic_amos"]["generate"]
+        assert (weather["snowy_cameras"], weather["snow_probability"]) == (1.0, 1.0)
+        assert weather["fog_probability"] == 0.3
