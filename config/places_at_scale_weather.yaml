@@ -22,7 +22,11 @@
 #   disjoint from its control's (0.206 [0.128, 0.298], 0.003 [0.000, 0.013], 0.083 [0.045,
 #   0.151]); winter 0.174 [0.113, 0.260], above the control's 0.136 [0.075, 0.213] but not
 #   disjoint. Default weather: dusk 0.940, night 0.321, winter 0.047, fog 0.240.
-# HybridNet on this overlay, and the overlay end to end, are not yet run.
+# HybridNet (conv1-5 from the default fractal CaffeNet, trained the same way): dusk 0.674 [0.579,
+#   0.763], night 0.091 [0.047, 0.151], winter 0.248 [0.170, 0.338], fog 0.290 [0.200, 0.386], all
+#   four disjoint from its control's (0.153 [0.093, 0.240], 0.008 [0.002, 0.022], 0.058 [0.027,
+#   0.107], 0.093 [0.049, 0.155]); its held-out routes 0.535 / 0.094 / 0.168 / 0.159 (control
+#   0.129 / 0.004 / 0.036 / 0.108). The overlay end to end is not yet run.
 webcams:
   synthetic_amos:
     generate:
