@@ -37,7 +37,10 @@ import sys
 import time
 from pathlib import Path
 
-ROUTE_CONDITIONS = ("dusk", "night", "winter", "fog")
+from vprscale.synthetic.webcams import HOLDOUT_CONDITIONS  # no torch: argument errors stay fast
+
+# the conditions a held-out route is driven in besides its reference (the first, day)
+ROUTE_CONDITIONS = HOLDOUT_CONDITIONS[1:]
 
 
 def heldout_conf(seed: int, routes: int, frames: int, places: int) -> dict:

@@ -57,16 +57,16 @@ def check_model_meta(meta: dict, expect: dict | None, path) -> None:
     old front end would otherwise be reported under the new config."""
     if not expect:
         return
-    found = {
-        "network": meta.get("network"),
-        "input_size": int(meta["input_size"]) if meta.get("input_size") is not None else None,
+    found = {  # load_model has refused a meta without network or input_size
+        "network": meta["network"],
+        "input_size": int(meta["input_size"]),
         "input_norm": meta.get("input_norm", "none"),
         "weights": meta.get("weights"),
     }
     wrong = [
         f"{key} {found[key]!r} (the config says {value!r})"
         for key, value in expect.items()
-        if key in found and found[key] != value
+        if found[key] != value
     ]
     if wrong:
         raise ValueError(

@@ -26,13 +26,12 @@ from __future__ import annotations
 
 import copy
 import csv
-import json
 import math
 from pathlib import Path
 from typing import Any
 
 from vprscale.deep.store import read_store, subset_cameras, write_subset_store
-from vprscale.io import atomic_path, save_text
+from vprscale.io import atomic_path, read_json, save_text
 from vprscale.log import logger
 
 ALL = "all"
@@ -162,7 +161,7 @@ def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
     records = []
     for model, point in conf["points"].items():
         rows = _read_places(places[model])
-        store = json.loads(Path(stores[model]).read_text())
+        store = read_json(stores[model], "; rerun the subset's curation")
         final = max((int(r["iteration"]) for r in rows), default=0)
         record: dict[str, Any] = {
             "model": model,

@@ -162,10 +162,8 @@ class Photometric:
 
     @property
     def on(self) -> bool:
-        return any(
-            (self.gamma, self.contrast, self.brightness, self.colour)
-            + (self.saturation, self.greyscale)
-        )
+        settings = (self.gamma, self.contrast, self.brightness, self.colour, self.saturation)
+        return any(settings) or self.greyscale > 0
 
     def __call__(self, image: np.ndarray, rng: Rng) -> np.ndarray:
         if not self.on:
@@ -178,22 +176,25 @@ class Photometric:
         x = (x - x.mean()) * c + x.mean() + b
         x *= k
         sat = 1.0 + _uniform(rng, self.saturation)
-        grey = self.greyscale > 0 and _uniform(rng, 0.5) + 0.5 < self.greyscale
+        grey = self.greyscale > 0 and _unit(rng) < self.greyscale
         if sat != 1.0 or grey:
             luma = x @ np.array(GREY_WEIGHTS_RGB, np.float32)
             x = luma[..., None] + (0.0 if grey else sat) * (x - luma[..., None])
         return np.clip(x + 0.5, 0, 255).astype(np.uint8)
 
 
+def _unit(rng: Rng) -> float:
+    """One uniform draw in [0, 1) from a numpy or a torch generator."""
+    if isinstance(rng, np.random.Generator):
+        return float(rng.random())
+    return float(torch.rand((1,), generator=rng).item())
+
+
 def _uniform(rng: Rng, half_width: float) -> float:
     """A uniform draw in [-half_width, half_width] (no draw at all when the width is 0)."""
     if half_width == 0:
         return 0.0
-    if isinstance(rng, np.random.Generator):
-        u = float(rng.random())
-    else:
-        u = float(torch.rand((1,), generator=rng).item())
-    return (2.0 * u - 1.0) * half_width
+    return (2.0 * _unit(rng) - 1.0) * half_width
 
 
 def _check_image(image: np.ndarray) -> np.ndarray:
