@@ -236,6 +236,7 @@ def test_readme_lists_every_rule_how_it_runs_and_its_function():
         ("curate", {"min_image": 3}, r"config key curate: unknown curation config key\(s\)"),
         ("curate", {"size": 0}, r"config key curate: size must be at least 8, got 0"),
         ("models", {"iterations": 0}, r"config key models.amosnet.train: train.iterations"),
+        ("webcams", {"month": []}, r"config key webcams.synthetic_amos.curate: unknown curation"),
         ("bow", {"vocabulary_size": 5000, "max_descriptors": 100}, r"max_descriptors 100 is sm"),
     ],
 )
@@ -245,10 +246,33 @@ def test_train_and_curate_settings_fail_before_the_first_job(section, value, mes
     config = default_config()
     if section == "models":
         config["models"]["amosnet"]["train"] = value
+    elif section == "webcams":
+        config["webcams"]["synthetic_amos"]["curate"] = value
     else:
         config[section] = value
     with pytest.raises(ConfigError, match=message):
         resolve(config)
+
+
+def test_an_archive_curates_with_its_own_keys_over_curate(plan, tmp_path):
+    """webcams.<a>.curate: a real archive of every month beside the SPED-like synthetic one of
+    February and August; an archive without it keeps exactly the curate job's params it had."""
+    real = tmp_path / "webcams"
+    for camera in ("a", "b"):
+        (real / camera).mkdir(parents=True)
+        (real / camera / "20150301_120000.jpg").write_bytes(b"not read by the plan")
+    config = default_config()
+    config["webcams"]["real"] = {
+        "kind": "amos",
+        "root": str(real),
+        "curate": {"months": [], "min_images": 3},
+    }
+    both = resolve(config)
+    assert both.curate("real")["curate"]["months"] == []
+    assert both.curate("real")["curate"]["min_images"] == 3
+    assert both.curate("real")["curate"]["size"] == plan.curate_conf["size"]  # from curate:
+    assert both.curate("synthetic_amos") == plan.curate("synthetic_amos")
+    assert plan.curate("synthetic_amos")["curate"]["months"] == ["2014-02", "2014-08"]
 
 
 @pytest.mark.parametrize(

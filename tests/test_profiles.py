@@ -382,3 +382,34 @@ def test_the_default_configs_overlays_dry_run(tmp_path, overlay):
         weather = plan.webcams["synthetic_amos"]["generate"]
         assert (weather["snowy_cameras"], weather["snow_probability"]) == (1.0, 1.0)
         assert weather["fog_probability"] == 0.3
+
+
+def test_the_real_webcam_finetune_overlay_dry_runs(tmp_path, shared_data):
+    """config/finetune_real.yaml over places_at_scale_weather: the weather models fine-tuned on
+    ../shared/data/webcams (every month, their own curate keys), every layer but fc8 copied, the
+    weights column saying both training sets, and Gardens Point evaluated."""
+    run = tmp_path / "run"
+    run.mkdir()
+    (tmp_path / "shared").symlink_to(shared_data.parent)  # ../shared from the run directory
+    files = [REPO / "config" / f for f in ("config.yaml", "places_at_scale_weather.yaml")]
+    files.append(REPO / "config" / "finetune_real.yaml")
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--directory", str(run)]
+    cmd += ["-n", "--configfile", *map(str, files)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=run)
+    assert proc.returncode == 0, f"dry run failed:\n{proc.stdout}\n{proc.stderr}"
+    assert job_counts(proc.stdout)["train_model"] == 5  # fractal, the paper's two, two fine-tunes
+    assert job_counts(proc.stdout)["curate"] == 2
+    config = {}
+    for f in files:
+        config = _merged(config, yaml.safe_load(f.read_text()))
+    config["webcams"]["real"]["root"] = str(shared_data / "webcams")
+    config["datasets"]["gardens_point"]["root"] = str(shared_data / "gardens_point")
+    plan = resolve(config)
+    assert plan.curate("real")["curate"]["months"] == []
+    assert plan.curate("synthetic_amos")["curate"]["months"] == ["2014-02", "2014-08"]
+    for tuned, start in (("amosnet_real", "amosnet"), ("hybridnet_real", "hybridnet")):
+        model = plan.train_model(tuned)["model"]
+        assert model["init_from"] == start and "fc8" not in model["init_layers"]
+        assert model["input_norm"] == plan.train_model(start)["model"]["input_norm"]
+        assert plan.weights[tuned] == f"{plan.weights[start]}+trained:real"
+        assert plan.train_model(tuned)["train"]["select"] == "last"

@@ -86,6 +86,7 @@ class Plan:
     sequence_runs: list[dict]
     evaluation: dict
     curate_conf: dict  # curate:, merged
+    archive_curate: dict[str, dict]  # archive -> curate: with its webcams.<a>.curate:, merged
     train_confs: dict[str, dict]  # trained model -> train: with its models.<m>.train:, merged
     weights: dict[str, str]  # model -> its weights label (the tables' weights column)
     pairs: list[tuple[str, str, str]]  # (dataset, reference, query) of every dataset
@@ -440,7 +441,7 @@ class Plan:
     # ---- deep.smk ------------------------------------------------------------------------------
     def curate(self, archive: str) -> dict:
         return {
-            "curate": self.curate_conf,
+            "curate": self.archive_curate.get(archive, self.curate_conf),
             "root": self.webcam_dir(archive),
             "fingerprint": self.inputs.archive_fingerprint(archive),
         }
@@ -756,10 +757,11 @@ def _counts(counter: Counter) -> str:
     return f"{rows} row(s) (" + ", ".join(f"{m} {n}" for m, n in sorted(counter.items())) + ")"
 
 
-def _merge_stage_confs(config: dict) -> tuple[dict, dict[str, dict]]:
-    """``curate:`` and, per trained model, ``train:`` with its own ``models.<m>.train:``,
-    merged here, before the first job: a bad key or value otherwise surfaced inside the job,
-    after Snakemake had already deleted the ``model.pt`` or ``store.json`` it was to replace."""
+def _merge_stage_confs(config: dict) -> tuple[dict, dict[str, dict], dict[str, dict]]:
+    """``curate:`` (and, per webcam archive with its own ``webcams.<a>.curate:``, that merged
+    over it) and, per trained model, ``train:`` with its own ``models.<m>.train:``, merged here,
+    before the first job: a bad key or value otherwise surfaced inside the job, after Snakemake
+    had already deleted the ``model.pt`` or ``store.json`` it was to replace."""
 
     def merged(key, merge, conf):
         try:
@@ -768,6 +770,11 @@ def _merge_stage_confs(config: dict) -> tuple[dict, dict[str, dict]]:
             raise ConfigError(f"config key {key}: {err}") from None
 
     curate = merged("curate", resolve_curate_conf, config["curate"])
+    archive_curate = {
+        a: merged(f"webcams.{a}.curate", resolve_curate_conf, {**config["curate"], **w["curate"]})
+        for a, w in config["webcams"].items()
+        if w.get("curate")
+    }
     trained = [m for m, entry in config["models"].items() if entry.get("train_on")]
     if trained or config["train"]:
         merged("train", merge_train_conf, config["train"])
@@ -779,7 +786,7 @@ def _merge_stage_confs(config: dict) -> tuple[dict, dict[str, dict]]:
         )
         for m in trained
     }
-    return curate, train
+    return curate, archive_curate, train
 
 
 def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
@@ -799,7 +806,7 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
         expand_seeds(config)
         subsets = expand_scaling(config)
         check_models(config, set(subsets))
-        curate, train = _merge_stage_confs(config)
+        curate, archive_curate, train = _merge_stage_confs(config)
         inputs = check_inputs(config)
         encoders = encoder_specs(config)
         plan = Plan(
@@ -814,6 +821,7 @@ def resolve(config: dict, schema: str | Path | dict = DEFAULT_SCHEMA) -> Plan:
             sequence_runs=sequence_runs(config, encoders),
             evaluation=merge_evaluation_conf(config["evaluation"]),
             curate_conf=curate,
+            archive_curate=archive_curate,
             train_confs=train,
             weights={m: weights_label(config, m) for m in config["models"]},
             pairs=[

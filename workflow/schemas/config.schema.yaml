@@ -420,6 +420,12 @@ definitions:
         enum: [synthetic_webcams, amos]
       root: {description: Existing local folder (required for amos)., type: [string, "null"], default: null}
       generate: {$ref: "#/definitions/webcam_generator"}
+      curate:
+        description: >
+          This archive's own curate: keys, merged over curate: (e.g. months: [] for a real
+          archive of every month beside the SPED-like synthetic one of February and August).
+        type: object
+        default: {}
   image_size:
     description: Width and height in pixels, each at least 16.
     type: array
