@@ -104,6 +104,8 @@ sequence:                         # SeqSLAM's sequence search over a cnn row's s
     - {model: amosnet, layer: conv5, encoder: multiscale}          # chosen before any run from
     - {model: hybridnet, layer: conv5, encoder: multiscale}        # the paper (its best layer
     - {model: fractal_caffenet, layer: conv5, encoder: multiscale}  # and encoder), not tuned
+    - {model: amosnet_random, layer: conv5, encoder: multiscale}    # the controls: what the
+    - {model: hybridnet_random, layer: conv5, encoder: multiscale}  # sequence search gives alone
 
 methods: [seqslam, seqslam_improved, sad, bow, bow_verified, cnn]   # run on every pair
 

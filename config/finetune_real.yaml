@@ -11,6 +11,12 @@
 # but fc8 from the synthetic model (fc8 is new: one output per real camera), 500 iterations of 25
 # at lr 0.001 (a third of the synthetic schedule's, the usual fine-tuning step down), /10 at 400,
 # the last pass kept (the real archive has no held-out cameras to select on).
+# Measured (issue 14, Zen 5; 4 min over a finished places_at_scale_weather run): curation keeps 11
+# of 207 cameras (370 train + 40 val images); both reach val top-1 1.0. Gardens Point conv5 auc:
+#   day_right -> night_right  AMOSNet 0.126 (before 0.138, control 0.122), HybridNet 0.136
+#                             (before 0.133, control 0.100)
+#   day_left -> night_right   AMOSNet 0.045 (before 0.045), HybridNet 0.034 (before 0.032)
+# So it does not help: eleven cameras, most without a night, do not teach a real night.
 webcams:
   real:
     kind: amos

@@ -26,7 +26,14 @@
 #   0.763], night 0.091 [0.047, 0.151], winter 0.248 [0.170, 0.338], fog 0.290 [0.200, 0.386], all
 #   four disjoint from its control's (0.153 [0.093, 0.240], 0.008 [0.002, 0.022], 0.058 [0.027,
 #   0.107], 0.093 [0.049, 0.155]); its held-out routes 0.535 / 0.094 / 0.168 / 0.159 (control
-#   0.129 / 0.004 / 0.036 / 0.108). The overlay end to end is not yet run.
+#   0.129 / 0.004 / 0.036 / 0.108).
+# The overlay end to end over a finished places_at_scale_colour run: 52 min (AMOSNet 24 min,
+# HybridNet 22 min of training at about 100 images/s), the numbers above to the third decimal.
+# cnn+seq: AMOSNet dusk 0.835, night 0.105, winter 0.092, fog 0.727; HybridNet 0.852 / 0.067 /
+# 0.305 / 0.487 (seqslam_improved 1.0 / 0.866 / 0.965 / 1.0). With config/gardens_point.yaml's
+# pairs, day_right -> night_right conv5: AMOSNet 0.138 [0.086, 0.197] (control 0.122), HybridNet
+# 0.133 [0.080, 0.202] (control 0.100); cnn+seq over HybridNet 0.360 [0.274, 0.449] against
+# seqslam_improved's 0.190 [0.130, 0.260].
 webcams:
   synthetic_amos:
     generate:
