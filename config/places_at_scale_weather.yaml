@@ -33,7 +33,8 @@
 # 0.305 / 0.487 (seqslam_improved 1.0 / 0.866 / 0.965 / 1.0). With config/gardens_point.yaml's
 # pairs, day_right -> night_right conv5: AMOSNet 0.138 [0.086, 0.197] (control 0.122), HybridNet
 # 0.133 [0.080, 0.202] (control 0.100); cnn+seq over HybridNet 0.360 [0.274, 0.449] against
-# seqslam_improved's 0.190 [0.130, 0.260].
+# seqslam_improved's 0.190 [0.130, 0.260], but cnn+seq over the untrained controls gets 0.255
+# (HybridNet's) and 0.334 (AMOSNet's): the sequence search over lcn_colour features, not training.
 webcams:
   synthetic_amos:
     generate:
