@@ -4,7 +4,7 @@
                                 [--workers 0,2] [--device cpu|cuda] [--amp] [--channels-last]
                                 [--repeats 3] [--quick]
 
-Network: ``vprscale.deep.nets.build_network("amosnet", 16)`` (AlexNet-style, ``--input-size``
+Network: ``vprscale.deep.nets.build_network("amosnet", C)`` (AlexNet-style, ``--input-size``
 input, 227 by default; ``--norm`` its front end, e.g. the offline configs' 127 and lcn) when
 ``vprscale.deep.nets`` is importable, else a small AlexNet-shaped net defined here. Rows of the
 table:
@@ -27,7 +27,8 @@ that a busy machine (the load average is printed) favours none. Threads:
 OpenMP/MKL default; each data-loader worker decodes with one cv2 thread and one torch thread.
 On a small CPU machine the workers compete with the training threads for the same cores, so the
 end-to-end number is below both the loader's and the bare loop's. With ``--store`` an existing
-curated store is read instead of writing a synthetic one (16 classes x 20 images, 256x256).
+curated store is read instead of writing a synthetic one (16 classes x 20 images, 256x256);
+C is the store's class count.
 """
 
 from __future__ import annotations
@@ -112,13 +113,14 @@ class SmallAlexNet(nn.Module):
         return self.fc(self.features(x))
 
 
-def build_model():
+def build_model(num_classes: int = N_CLASSES):
     try:
         from vprscale.deep.nets import build_network, train_transform, val_transform
     except ImportError:
-        return SmallAlexNet(), simple_transform(True), simple_transform(False), "small AlexNet"
+        transforms = simple_transform(True), simple_transform(False)
+        return SmallAlexNet(num_classes), *transforms, "small AlexNet"
     size = ARGS.input_size
-    model = build_network("amosnet", N_CLASSES, input_size=size, init="kaiming")
+    model = build_network("amosnet", num_classes, input_size=size, init="kaiming")
     return (
         model,
         train_transform("amosnet", size, norm=ARGS.norm),
@@ -240,8 +242,17 @@ def main():
     if device.type == "cuda":
         torch.backends.cudnn.benchmark = True
     conf = T.merge_conf({"batch_size": ARGS.batch, "channels_last": ARGS.channels_last})
+    with tempfile.TemporaryDirectory() as tmp:
+        store_dir = Path(ARGS.store) if ARGS.store else make_store(Path(tmp))
+        store = read_store(store_dir)
+        return run(device, amp_dtype, conf, store_dir, store)
+
+
+def run(device, amp_dtype, conf, store_dir, store):
+    # the network has the store's class count: a --store of 256 cameras has 256 targets
+    n_classes = store.n_classes
     torch.manual_seed(ARGS.seed)
-    model, train_tf, _, name = build_model()
+    model, train_tf, _, name = build_model(n_classes)
     fmt = torch.channels_last if ARGS.channels_last else torch.contiguous_format
     model.to(device, memory_format=fmt)
     state = {k: v.clone() for k, v in model.state_dict().items()}
@@ -249,7 +260,7 @@ def main():
     batches = [
         (
             torch.randn(ARGS.batch, 3, ARGS.input_size, ARGS.input_size, generator=gen),
-            torch.randint(0, N_CLASSES, (ARGS.batch,), generator=gen),
+            torch.randint(0, n_classes, (ARGS.batch,), generator=gen),
         )
         for _ in range(ARGS.warmup + ARGS.iters)
     ]
@@ -261,9 +272,7 @@ def main():
         flush=True,
     )
     tensors = (batches[: ARGS.warmup], batches[ARGS.warmup :])
-    with tempfile.TemporaryDirectory() as tmp:
-        store_dir = Path(ARGS.store) if ARGS.store else make_store(Path(tmp))
-        store = read_store(store_dir)
+    if True:
         ds = T.StoreDataset(store, "train", train_tf, ARGS.seed)
         pin = device.type == "cuda"
         print(f"store {store_dir}: {len(ds)} train images {store.size}x{store.size}")
