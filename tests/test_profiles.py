@@ -413,3 +413,30 @@ def test_the_real_webcam_finetune_overlay_dry_runs(tmp_path, shared_data):
         assert model["input_norm"] == plan.train_model(start)["model"]["input_norm"]
         assert plan.weights[tuned] == f"{plan.weights[start]}+trained:real"
         assert plan.train_model(tuned)["train"]["select"] == "last"
+
+
+def test_the_weather_scaling_overlay_retrains_the_recipe_at_its_own_budget(tmp_path):
+    """config/scaling_weather.yaml over places_at_scale_weather: 16, 64 and all 256 cameras, each
+    trained with amosnet's weather recipe unchanged (6,000 iterations, lcn_colour), the table and
+    figure among the targets."""
+    files = [
+        REPO / "config" / f
+        for f in ("config.yaml", "places_at_scale_weather.yaml", "scaling_weather.yaml")
+    ]
+    cmd = [sys.executable, "-m", "snakemake", "-s", str(SNAKEFILE), "--directory", str(tmp_path)]
+    cmd += ["-n", "--configfile", *map(str, files)]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=tmp_path)
+    assert proc.returncode == 0, f"dry run failed:\n{proc.stdout}\n{proc.stderr}"
+    counts = job_counts(proc.stdout)
+    assert counts["train_model"] == 6  # fractal, amosnet, hybridnet and the study's three
+    assert counts["subset_store"] == 3 and counts["scaling_table"] == 1
+    config = {}
+    for f in files:
+        config = _merged(config, yaml.safe_load(f.read_text()))
+    plan = resolve(config)
+    recipe = plan.train_model("amosnet")
+    for point in ("amosnet_c16", "amosnet_c64", "amosnet_call"):
+        conf = plan.train_model(point)
+        assert conf["train"] == recipe["train"] and conf["train"]["iterations"] == 6000
+        assert conf["model"]["input_norm"] == "lcn_colour"
+    assert {p["cameras"] for p in plan.scaling.values()} == {16, 64, "all"}
