@@ -460,7 +460,12 @@ class Plan:
         return dict(self.subsets[subset])
 
     def scaling_table(self) -> dict:
-        return {"points": self.scaling, "rows": self.config["scaling"].get("rows", [])}
+        sc = self.config["scaling"]
+        return {
+            "points": self.scaling,
+            "rows": sc.get("rows", []),
+            "control": scaling_control(self, sc["model"]) if self.scaling else None,
+        }
 
     def train_model(self, model: str) -> dict:
         return {"model": self.init_model(model), "train": self.train_confs[model]}
@@ -891,6 +896,23 @@ def _check_place_layers(plan: Plan) -> None:
                 f"config key train.place_layer (model {model}): {conf['place_layer']!r} is not a "
                 f"layer of {spec.network}; expected one of {', '.join(layers)}"
             )
+
+
+def scaling_control(plan: Plan, base: str) -> str | None:
+    """The random-init control the scaling study's points are read against: an untrained,
+    random-init cnn model of ``base``'s network, front end and input size (``base``'s own seed
+    first, as ``amosnet_random`` is ``amosnet``'s initial weights), or None if none is run."""
+    spec = plan.models[base]
+    candidates = [
+        m
+        for m in plan.cnn_models
+        if plan.weights.get(m) == "random-init"
+        and plan.models[m].network == spec.network
+        and plan.models[m].input_norm == spec.input_norm
+        and plan.models[m].input_size == spec.input_size
+    ]
+    candidates.sort(key=lambda m: (plan.models[m].seed != spec.seed, m))
+    return candidates[0] if candidates else None
 
 
 def _restrict_scaling_rows(plan: Plan, points: dict[str, dict]) -> None:

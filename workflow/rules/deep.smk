@@ -29,6 +29,7 @@ def scaling_inputs(wildcards):
     points = list(PLAN.scaling)
     inputs = {
         "places": [f"results/models/{m}/places.csv" for m in points],
+        "histories": [f"results/models/{m}/history.csv" for m in points],
         "stores": [PLAN.store_file(PLAN.models[m].train_on) for m in points],
     }
     if PLAN.cnn_models:

@@ -17,9 +17,13 @@ the held-out places (:mod:`vprscale.deep.train.places`) and the benchmark pairs.
   held-out places of the archive validate each;
 - their cnn rows only at ``scaling.rows`` (default conv5 multiscale), on every pair;
 - ``results/tables/scaling.csv/.md`` and ``results/figures/scaling.png`` (rule
-  ``scaling_table``): per model its store's camera and image counts, the held-out places' R@1 and
-  AUC per condition at its ``place_layer`` at the end of training and at iteration 0 (the initial
-  weights, the control), and the auc (with its interval) of every pair at each row.
+  ``scaling_table``): per model its store's camera and image counts, its final validation top-1
+  beside chance (1 / cameras, and a binomial test of the two: a point at chance learnt nothing),
+  the held-out places' R@1 and AUC per condition at its ``place_layer`` at the end of training
+  and at iteration 0 (the initial weights), and the auc (with its interval) of every pair at each
+  row; its last line is the random-init control's auc on every pair
+  (:func:`vprscale.plan.scaling_control`: the untrained twin of the study's model), drawn as a
+  dashed line in the figure, so that no point is read alone.
 """
 
 from __future__ import annotations
@@ -147,28 +151,81 @@ def _place_cells(rows: list[dict], iteration: int, layer: str) -> dict[str, floa
     }
 
 
+def _final_val_top1(path: str | Path) -> float:
+    """The validation top-1 of a training run's last row of ``history.csv`` (nan if none)."""
+    with open(path, newline="") as fh:
+        rows = [r for r in csv.DictReader(fh) if r.get("val_top1")]
+    return float(rows[-1]["val_top1"]) if rows else math.nan
+
+
+def above_chance(top1: float, n_val: int, classes: int, alpha: float = 0.05) -> bool | None:
+    """Whether a validation top-1 of ``top1`` on ``n_val`` images is above chance (1 /
+    ``classes``): the one-sided binomial test at ``alpha`` (None without a value). A network
+    still at chance learnt nothing its rows could show."""
+    if math.isnan(top1) or n_val < 1 or classes < 2:
+        return None
+    from scipy.stats import binom
+
+    correct = round(top1 * n_val)
+    return bool(binom.sf(correct - 1, n_val, 1.0 / classes) < alpha)
+
+
+def _pair_cells(auc_rows: list[dict], model: str, weights: str, rows: list[dict]) -> dict:
+    """``{dataset:query@layer/encoder: auc, ..._low, ..._high}`` of ``model``'s cnn rows."""
+    cells: dict[str, float] = {}
+    for row in rows:
+        for r in auc_rows:
+            if (
+                r.get("method") == "cnn"
+                and r.get("model", "") in (model, "")  # blank in tables of old versions
+                and r.get("weights") == weights
+                and r.get("layer") == row["layer"]
+                and r.get("encoder") == row["encoder"]
+            ):
+                key = f"{r['dataset']}:{r['query']}@{row['layer']}/{row['encoder']}"
+                cells[key] = float(r["auc"])
+                for side in ("low", "high"):
+                    col = f"auc_ci_{side}"
+                    if r.get(col):
+                        cells[f"{key}_{side}"] = float(r[col])
+    return cells
+
+
 def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
     """Rule ``scaling_table``: ``conf``: ``points`` (model -> cameras, store, weights label,
-    place_layer, iterations), ``rows`` (layer, encoder); ``inputs``: ``places`` (each model's
-    places.csv), ``stores`` (each model's store.json), ``table`` (the merged auc table, or
-    absent); ``output``: ``csv``, ``md``, ``figure``."""
+    place_layer, iterations), ``rows`` (layer, encoder), ``control`` (the random-init model
+    whose rows are the last line, :func:`vprscale.plan.scaling_control`, or None); ``inputs``:
+    ``places`` (each model's places.csv), ``histories`` (each model's history.csv), ``stores``
+    (each model's store.json), ``table`` (the merged auc table, or absent); ``output``:
+    ``csv``, ``md``, ``figure``.
+
+    Each point has its final validation top-1 beside chance (1 / cameras) and whether it is
+    above it (:func:`above_chance`); the control's line has its auc on every pair, so that a
+    point is read against the untrained network, never alone."""
     auc_rows = []
     if inputs.get("table"):
         with open(inputs["table"], newline="") as fh:
             auc_rows = list(csv.DictReader(fh))
     places = dict(zip(conf["points"], inputs["places"], strict=True))
     stores = dict(zip(conf["points"], inputs["stores"], strict=True))
+    histories = dict(zip(conf["points"], inputs.get("histories") or [], strict=False))
     records = []
     for model, point in conf["points"].items():
         rows = _read_places(places[model])
         store = read_json(stores[model], "; rerun the subset's curation")
         final = max((int(r["iteration"]) for r in rows), default=0)
+        top1 = _final_val_top1(histories[model]) if model in histories else math.nan
+        n_classes, n_val = int(store["n_classes"]), int(store.get("n_val", 0))
         record: dict[str, Any] = {
             "model": model,
-            "cameras": store["n_classes"],
+            "role": "trained",
+            "cameras": n_classes,
             "train_images": store["n_train"],
             "iterations": point["iterations"],
             "place_layer": point["place_layer"],
+            "val_top1": top1,
+            "chance": 1.0 / n_classes,
+            "above_chance": above_chance(top1, n_val, n_classes),
         }
         record.update(
             {f"heldout_{k}": v for k, v in _place_cells(rows, final, point["place_layer"]).items()}
@@ -176,23 +233,15 @@ def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
         record.update(
             {f"init_{k}": v for k, v in _place_cells(rows, 0, point["place_layer"]).items()}
         )
-        for row in conf["rows"]:
-            for r in auc_rows:
-                if (
-                    r.get("method") == "cnn"
-                    and r.get("model", "") in (model, "")  # blank in tables of old versions
-                    and r.get("weights") == point["weights"]
-                    and r.get("layer") == row["layer"]
-                    and r.get("encoder") == row["encoder"]
-                ):
-                    key = f"{r['dataset']}:{r['query']}@{row['layer']}/{row['encoder']}"
-                    record[key] = float(r["auc"])
-                    for side in ("low", "high"):
-                        col = f"auc_ci_{side}"
-                        if r.get(col):
-                            record[f"{key}_{side}"] = float(r[col])
+        record.update(_pair_cells(auc_rows, model, point["weights"], conf["rows"]))
         records.append(record)
     records.sort(key=lambda r: r["cameras"])
+    control = conf.get("control")
+    if control:
+        records.append(
+            {"model": control, "role": "control", "iterations": 0}
+            | _pair_cells(auc_rows, control, "random-init", conf["rows"])
+        )
     columns = list(dict.fromkeys(k for r in records for k in r))
     with atomic_path(output["csv"]) as tmp, open(tmp, "w", newline="") as fh:
         writer = csv.DictWriter(fh, columns, lineterminator="\n")
@@ -210,29 +259,56 @@ def _fmt(value: Any) -> str:
     return f"{value:.4f}" if isinstance(value, float) else str(value)
 
 
+def _conditions(records: list[dict]) -> list[str]:
+    keys = dict.fromkeys(k for r in records for k in r)
+    held = [k for k in keys if k.startswith("heldout_") and k.endswith("_r1")]
+    return [k[len("heldout_") : -len("_r1")] for k in held]
+
+
+def _pairs(records: list[dict]) -> list[str]:
+    keys = dict.fromkeys(k for r in records for k in r)
+    return [k for k in keys if "@" in k and not k.endswith(("_low", "_high"))]
+
+
+def _top1_cell(r: dict) -> str:
+    top1 = r.get("val_top1", math.nan)
+    if top1 is None or math.isnan(top1):
+        return ""
+    verdict = {True: "", False: ", **at chance**", None: ""}[r.get("above_chance")]
+    return f"{top1:.3f} ({r['chance']:.3f}{verdict})"
+
+
 def _markdown(records: list[dict]) -> str:
     if not records:
         return "(no scaling points)\n"
-    conditions = [
-        k[len("heldout_") : -len("_r1")]
-        for k in records[0]
-        if k.startswith("heldout_") and k.endswith("_r1")
-    ]
-    pairs = [k for k in records[0] if "@" in k and not k.endswith(("_low", "_high"))]
-    head = ["model", "cameras", "train images", "iterations"]
+    conditions, pairs = _conditions(records), _pairs(records)
+    head = ["model", "cameras", "train images", "iterations", "val top-1 (chance)"]
     head += [f"held-out {c} R@1 / AUC (init)" for c in conditions]
     head += [f"{p} auc [95%]" for p in pairs]
     lines = [
-        "Scaling: the same recipe and budget on more training cameras. Held-out places: R@1 / "
-        "AUC at the place layer at the end of training, in brackets at iteration 0 (the initial "
-        "weights: the control). Pairs: auc with its 95% bootstrap interval.",
+        "Scaling: the same recipe and budget on more training cameras. Val top-1: the final "
+        "validation top-1, in brackets chance (1 / cameras), **at chance** where a one-sided "
+        "binomial test (5%) cannot tell it from chance: such a point learnt nothing. Held-out "
+        "places: R@1 / AUC at the place layer at the end of training, in brackets at iteration "
+        "0 (the initial weights). Pairs: auc with its 95% bootstrap interval; the last line is "
+        "the random-init control's (untrained), the value every point is read against.",
         "",
         "| " + " | ".join(head) + " |",
         "|" + "---|" * len(head),
     ]
     for r in records:
-        cells = [r["model"], str(r["cameras"]), str(r["train_images"]), str(r["iterations"])]
+        control = r.get("role") == "control"
+        cells = [
+            f"{r['model']} (control)" if control else r["model"],
+            "untrained" if control else str(r["cameras"]),
+            "" if control else str(r["train_images"]),
+            str(r["iterations"]),
+            _top1_cell(r),
+        ]
         for c in conditions:
+            if control:
+                cells.append("")
+                continue
             cells.append(
                 f"{r[f'heldout_{c}_r1']:.3f} / {r[f'heldout_{c}_auc']:.3f} "
                 f"({r.get(f'init_{c}_r1', math.nan):.3f} / {r.get(f'init_{c}_auc', math.nan):.3f})"
@@ -255,17 +331,13 @@ def _figure(records: list[dict], path: str | Path) -> None:
     fig = Figure(figsize=(11, 4), layout="constrained")
     FigureCanvasAgg(fig)
     ax1, ax2 = fig.subplots(1, 2)
+    control = next((r for r in records if r.get("role") == "control"), None)
+    records = [r for r in records if r.get("role") != "control"]
     cams = [r["cameras"] for r in records]
     if records:
-        conditions = [
-            k[len("heldout_") : -len("_r1")]
-            for k in records[0]
-            if k.startswith("heldout_") and k.endswith("_r1")
-        ]
-        for c in conditions:
+        for c in _conditions(records):
             ax1.plot(cams, [r[f"heldout_{c}_r1"] for r in records], "-o", label=c)
-        pairs = [k for k in records[0] if "@" in k and not k.endswith(("_low", "_high"))]
-        for p in pairs:
+        for p in _pairs(records):
             ys = [r.get(p, math.nan) for r in records]
             lows = [r.get(f"{p}_low", y) for r, y in zip(records, ys, strict=True)]
             highs = [r.get(f"{p}_high", y) for r, y in zip(records, ys, strict=True)]
@@ -273,7 +345,12 @@ def _figure(records: list[dict], path: str | Path) -> None:
                 [y - lo for y, lo in zip(ys, lows, strict=True)],
                 [hi - y for y, hi in zip(ys, highs, strict=True)],
             ]
-            ax2.errorbar(cams, ys, yerr=err, fmt="-o", capsize=3, label=p.split("@")[0])
+            line = ax2.errorbar(cams, ys, yerr=err, fmt="-o", capsize=3, label=p.split("@")[0])
+            if control and p in control:  # the untrained network: the value to beat
+                colour = line.lines[0].get_color()
+                ax2.axhline(control[p], color=colour, linestyle="--", linewidth=1)
+        if control:
+            ax2.plot([], [], "k--", linewidth=1, label=f"{control['model']} (control)")
     for ax, label in ((ax1, "held-out places R@1 (place layer)"), (ax2, "benchmark auc")):
         ax.set_xscale("log")
         ax.set_xlabel("training cameras")
