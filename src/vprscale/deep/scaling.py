@@ -170,14 +170,19 @@ def above_chance(top1: float, n_val: int, classes: int, alpha: float = 0.05) -> 
     return bool(binom.sf(correct - 1, n_val, 1.0 / classes) < alpha)
 
 
-def _pair_cells(auc_rows: list[dict], model: str, weights: str, rows: list[dict]) -> dict:
-    """``{dataset:query@layer/encoder: auc, ..._low, ..._high}`` of ``model``'s cnn rows."""
+def _pair_cells(
+    auc_rows: list[dict], model: str, weights: str, rows: list[dict], exact: bool = False
+) -> dict:
+    """``{dataset:query@layer/encoder: auc, ..._low, ..._high}`` of ``model``'s cnn rows; a
+    row without a model (tables of old versions) counts unless ``exact`` (a control's weights,
+    random-init, are every control's)."""
+    names = (model,) if exact else (model, "")
     cells: dict[str, float] = {}
     for row in rows:
         for r in auc_rows:
             if (
                 r.get("method") == "cnn"
-                and r.get("model", "") in (model, "")  # blank in tables of old versions
+                and r.get("model", "") in names
                 and r.get("weights") == weights
                 and r.get("layer") == row["layer"]
                 and r.get("encoder") == row["encoder"]
@@ -208,7 +213,9 @@ def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
             auc_rows = list(csv.DictReader(fh))
     places = dict(zip(conf["points"], inputs["places"], strict=True))
     stores = dict(zip(conf["points"], inputs["stores"], strict=True))
-    histories = dict(zip(conf["points"], inputs.get("histories") or [], strict=False))
+    histories = (
+        dict(zip(conf["points"], inputs["histories"], strict=True)) if "histories" in inputs else {}
+    )
     records = []
     for model, point in conf["points"].items():
         rows = _read_places(places[model])
@@ -240,7 +247,7 @@ def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
     if control:
         records.append(
             {"model": control, "role": "control", "iterations": 0}
-            | _pair_cells(auc_rows, control, "random-init", conf["rows"])
+            | _pair_cells(auc_rows, control, "random-init", conf["rows"], exact=True)
         )
     columns = list(dict.fromkeys(k for r in records for k in r))
     with atomic_path(output["csv"]) as tmp, open(tmp, "w", newline="") as fh:
