@@ -98,6 +98,7 @@ def test_the_table_reads_each_point_against_chance_and_its_control(tmp_path):
                 ("m_call", "trained:cams_call", 0.4),
                 ("ctrl", "random-init", 0.2),
                 ("ctrl", "trained:other", 0.9),  # not the control's row: other weights
+                ("", "random-init", 0.7),  # an old table's row without a model: not its
             )
         ],
     )
