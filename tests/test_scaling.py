@@ -100,11 +100,29 @@ def test_the_table_reads_each_point_against_chance_and_its_control(tmp_path):
                 ("ctrl", "trained:other", 0.9),  # not the control's row: other weights
                 ("", "random-init", 0.7),  # an old table's row without a model: not its
             )
+        ]
+        # another config's table merged into auc.csv: its control of the same name is not this
+        # run's (another front end, say), and neither is a point's row there
+        + [
+            {
+                "dataset": "other",
+                "query": "night",
+                "method": "cnn",
+                "model": m,
+                "weights": w,
+                "layer": "conv5",
+                "encoder": "multiscale",
+                "auc": 0.5,
+                "auc_ci_low": 0.4,
+                "auc_ci_high": 0.6,
+            }
+            for m, w in (("ctrl", "random-init"), ("m_c4", "trained:cams_c4"))
         ],
     )
     out = {k: str(tmp_path / f"scaling.{k}") for k in ("csv", "md")}
     out["figure"] = str(tmp_path / "scaling.png")
     conf = {"points": points, "rows": [{"layer": "conv5", "encoder": "multiscale"}]}
+    conf["datasets"] = ["syn"]
     scaling_table(
         conf | {"control": "ctrl"},
         {"places": places, "histories": histories, "stores": stores, "table": table},
@@ -121,6 +139,7 @@ def test_the_table_reads_each_point_against_chance_and_its_control(tmp_path):
     assert [r["above_chance"] for r in rows] == ["False", "True", ""]
     assert [float(r["chance"]) for r in rows[:2]] == [0.25, 0.0625]
     assert [float(r[key]) for r in rows] == [0.1, 0.4, 0.2]
+    assert not any(k.startswith("other:") for k in rows[0])  # no stale dataset's column
     assert float(rows[2][f"{key}_low"]) == 0.15 and rows[2]["heldout_night_r1"] == ""
     assert float(rows[1]["heldout_night_r1"]) == 0.6 and float(rows[1]["init_night_r1"]) == 0.1
     md = open(out["md"]).read()

@@ -465,6 +465,9 @@ class Plan:
             "points": self.scaling,
             "rows": sc.get("rows", []),
             "control": scaling_control(self, sc["model"]) if self.scaling else None,
+            # auc.csv also merges tables other configs left (merged_tables): their rows of a
+            # model of the same name (a control of another front end, say) are not this run's
+            "datasets": list(self.datasets),
         }
 
     def train_model(self, model: str) -> dict:

@@ -199,7 +199,8 @@ def _pair_cells(
 def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
     """Rule ``scaling_table``: ``conf``: ``points`` (model -> cameras, store, weights label,
     place_layer, iterations), ``rows`` (layer, encoder), ``control`` (the random-init model
-    whose rows are the last line, :func:`vprscale.plan.scaling_control`, or None); ``inputs``:
+    whose rows are the last line, :func:`vprscale.plan.scaling_control`, or None), ``datasets``
+    (the config's: rows of other datasets in the merged table are ignored); ``inputs``:
     ``places`` (each model's places.csv), ``histories`` (each model's history.csv), ``stores``
     (each model's store.json), ``table`` (the merged auc table, or absent); ``output``:
     ``csv``, ``md``, ``figure``.
@@ -211,6 +212,8 @@ def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
     if inputs.get("table"):
         with open(inputs["table"], newline="") as fh:
             auc_rows = list(csv.DictReader(fh))
+    if conf.get("datasets") is not None:  # this config's datasets only, never a stale table's
+        auc_rows = [r for r in auc_rows if r.get("dataset") in conf["datasets"]]
     places = dict(zip(conf["points"], inputs["places"], strict=True))
     stores = dict(zip(conf["points"], inputs["stores"], strict=True))
     histories = (
