@@ -363,6 +363,9 @@ def _figure(records: list[dict], path: str | Path) -> None:
             ax2.plot([], [], "k--", linewidth=1, label=f"{control['model']} (control)")
     for ax, label in ((ax1, "held-out places R@1 (place layer)"), (ax2, "benchmark auc")):
         ax.set_xscale("log")
+        if cams:  # the points' counts as ticks (log scale's minor labels overlap)
+            ax.set_xticks(cams, [str(c) for c in cams])
+            ax.minorticks_off()
         ax.set_xlabel("training cameras")
         ax.set_ylabel(label)
         ax.set_ylim(-0.02, 1.02)
