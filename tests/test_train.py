@@ -255,6 +255,13 @@ def test_stream_sampler_is_a_function_of_seed_and_iteration():
     assert sizes == [13, 13, 12, 12]
 
 
+def test_a_cpu_job_of_two_threads_loads_in_process():
+    """loader_workers: on a GPU every core but one loads; on the CPU up to 2 threads none (a
+    worker competes with the training threads; the loader's output is the same either way)."""
+    assert [T.loader_workers(n, cuda=False) for n in (1, 2, 3, 4)] == [0, 0, 2, 3]
+    assert [T.loader_workers(n, cuda=True) for n in (1, 2, 4)] == [0, 1, 3]
+
+
 def test_loader_output_does_not_depend_on_workers(store):
     ds = T.StoreDataset(read_store(store), "train", train_tf, seed=3)
     results = []

@@ -429,7 +429,7 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
         Path(output["model"]).parent,
         transforms(True),
         transforms(False),
-        num_workers=max(0, threads - 1),
+        num_workers=loader_workers(threads, torch.cuda.is_available()),
         meta={**model_meta(mconf, n_classes), **mean_info},
         inputs=started_from,
         places=places,
@@ -446,6 +446,18 @@ def train_model(conf: dict, inputs: dict, output: dict, threads: int = 1) -> dic
             n_classes,
         )
     return summary
+
+
+def loader_workers(threads: int, cuda: bool) -> int:
+    """Data-loader worker processes for a training job of ``threads`` cores. On a GPU every
+    core but one loads. On the CPU a worker process competes with the training threads for the
+    same cores: on 2 cores loading in the training process is the faster (bench/bench_train.py
+    on the 256-camera weather store, lcn_colour, 127 px, Zen 5: 0.83 of a bare loop against
+    0.78 with one worker), so a CPU job of at most 2 threads loads in-process. The batches are
+    the same either way (each sample's RNG is ``sample_rng(seed, split, position, index)``)."""
+    if cuda or threads > 2:
+        return max(0, threads - 1)
+    return 0
 
 
 def _setup(conf, model, store, out, env: DistInfo, ckpt: dict | None) -> TrainState:
