@@ -78,45 +78,24 @@ def test_the_table_reads_each_point_against_chance_and_its_control(tmp_path):
             json.dumps({"n_classes": cameras, "n_train": 10 * cameras, "n_val": n_val})
         )
         stores.append(str(store))
+
+    def auc_row(dataset, model, weights, auc):
+        return {"dataset": dataset, "query": "night", "method": "cnn", "model": model,
+                "weights": weights, "layer": "conv5", "encoder": "multiscale", "auc": auc,
+                "auc_ci_low": auc - 0.05, "auc_ci_high": auc + 0.05}  # fmt: skip
+
     table = _write_csv(
         tmp_path / "auc.csv",
         [
-            {
-                "dataset": "syn",
-                "query": "night",
-                "method": "cnn",
-                "model": m,
-                "weights": w,
-                "layer": "conv5",
-                "encoder": "multiscale",
-                "auc": a,
-                "auc_ci_low": a - 0.05,
-                "auc_ci_high": a + 0.05,
-            }
-            for m, w, a in (
-                ("m_c4", "trained:cams_c4", 0.1),
-                ("m_call", "trained:cams_call", 0.4),
-                ("ctrl", "random-init", 0.2),
-                ("ctrl", "trained:other", 0.9),  # not the control's row: other weights
-                ("", "random-init", 0.7),  # an old table's row without a model: not its
-            )
-        ]
-        # another config's table merged into auc.csv: its control of the same name is not this
-        # run's (another front end, say), and neither is a point's row there
-        + [
-            {
-                "dataset": "other",
-                "query": "night",
-                "method": "cnn",
-                "model": m,
-                "weights": w,
-                "layer": "conv5",
-                "encoder": "multiscale",
-                "auc": 0.5,
-                "auc_ci_low": 0.4,
-                "auc_ci_high": 0.6,
-            }
-            for m, w in (("ctrl", "random-init"), ("m_c4", "trained:cams_c4"))
+            auc_row("syn", "m_c4", "trained:cams_c4", 0.1),
+            auc_row("syn", "m_call", "trained:cams_call", 0.4),
+            auc_row("syn", "ctrl", "random-init", 0.2),
+            auc_row("syn", "ctrl", "trained:other", 0.9),  # not the control's: other weights
+            auc_row("syn", "", "random-init", 0.7),  # an old table's row without a model
+            # another config's table merged into auc.csv: its control of the same name is not
+            # this run's (another front end, say), and neither is a point's row there
+            auc_row("other", "ctrl", "random-init", 0.5),
+            auc_row("other", "m_c4", "trained:cams_c4", 0.5),
         ],
     )
     out = {k: str(tmp_path / f"scaling.{k}") for k in ("csv", "md")}
