@@ -272,41 +272,40 @@ def run(device, amp_dtype, conf, store_dir, store):
         flush=True,
     )
     tensors = (batches[: ARGS.warmup], batches[ARGS.warmup :])
-    if True:
-        ds = T.StoreDataset(store, "train", train_tf, ARGS.seed)
-        pin = device.type == "cuda"
-        print(f"store {store_dir}: {len(ds)} train images {store.size}x{store.size}")
-        streams = {w: StoreStream(ds, w, pin, ARGS.seed) for w in ARGS.workers}
-        rates: dict[str, list[float]] = {}
+    ds = T.StoreDataset(store, "train", train_tf, ARGS.seed)
+    pin = device.type == "cuda"
+    print(f"store {store_dir}: {len(ds)} train images {store.size}x{store.size}")
+    streams = {w: StoreStream(ds, w, pin, ARGS.seed) for w in ARGS.workers}
+    rates: dict[str, list[float]] = {}
 
-        def measure(what, fn):
-            model.load_state_dict(state)
-            rates.setdefault(what, []).append(fn())
-            return f"{what} {rates[what][-1]:.1f}"
+    def measure(what, fn):
+        model.load_state_dict(state)
+        rates.setdefault(what, []).append(fn())
+        return f"{what} {rates[what][-1]:.1f}"
 
-        for r in range(ARGS.repeats):  # interleaved rounds, best of each: fair on a busy machine
-            done = [
+    for r in range(ARGS.repeats):  # interleaved rounds, best of each: fair on a busy machine
+        done = [
+            measure(
+                "bare loop (tensors)",
+                lambda: bare_loop(model, batches, device, amp_dtype, ARGS.channels_last),
+            ),
+            measure(
+                "train_one_epoch (tensors)",
+                lambda: epoch_rate(model, tensors, device, conf, amp_dtype, ARGS.iters),
+            ),
+        ]
+        for w, stream in streams.items():
+            done.append(measure(f"data loader ({w} workers)", lambda s=stream: loader_rate(s)))
+            done.append(
                 measure(
-                    "bare loop (tensors)",
-                    lambda: bare_loop(model, batches, device, amp_dtype, ARGS.channels_last),
-                ),
-                measure(
-                    "train_one_epoch (tensors)",
-                    lambda: epoch_rate(model, tensors, device, conf, amp_dtype, ARGS.iters),
-                ),
-            ]
-            for w, stream in streams.items():
-                done.append(measure(f"data loader ({w} workers)", lambda s=stream: loader_rate(s)))
-                done.append(
-                    measure(
-                        f"train_one_epoch (store, {w} workers)",
-                        lambda s=stream: epoch_rate(
-                            model, s.pair(), device, conf, amp_dtype, ARGS.iters
-                        ),
-                    )
+                    f"train_one_epoch (store, {w} workers)",
+                    lambda s=stream: epoch_rate(
+                        model, s.pair(), device, conf, amp_dtype, ARGS.iters
+                    ),
                 )
-            print(f"round {r + 1} (images/s): " + ", ".join(done), flush=True)
-        del streams
+            )
+        print(f"round {r + 1} (images/s): " + ", ".join(done), flush=True)
+    del streams
 
     best = {what: max(values) for what, values in rates.items()}
     bare = best["bare loop (tensors)"]

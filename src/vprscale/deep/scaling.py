@@ -216,16 +216,14 @@ def scaling_table(conf: dict, inputs: dict, output: dict) -> list[dict]:
         auc_rows = [r for r in auc_rows if r.get("dataset") in conf["datasets"]]
     places = dict(zip(conf["points"], inputs["places"], strict=True))
     stores = dict(zip(conf["points"], inputs["stores"], strict=True))
-    histories = (
-        dict(zip(conf["points"], inputs["histories"], strict=True)) if "histories" in inputs else {}
-    )
+    histories = dict(zip(conf["points"], inputs["histories"], strict=True))
     records = []
     for model, point in conf["points"].items():
         rows = _read_places(places[model])
         store = read_json(stores[model], "; rerun the subset's curation")
         final = max((int(r["iteration"]) for r in rows), default=0)
-        top1 = _final_val_top1(histories[model]) if model in histories else math.nan
-        n_classes, n_val = int(store["n_classes"]), int(store.get("n_val", 0))
+        top1 = _final_val_top1(histories[model])
+        n_classes, n_val = int(store["n_classes"]), int(store["n_val"])
         record: dict[str, Any] = {
             "model": model,
             "role": "trained",
